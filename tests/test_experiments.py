@@ -147,6 +147,20 @@ def test_tune_smoke(tmp_path, stage):
         assert config[section][key] == value
 
 
+def test_compare_ppo_smoke(tmp_path):
+    from sb3_xdomain.experiments import compare_ppo
+
+    out = tmp_path / "ppo"
+    argv = ["--seeds", "1", "--out", str(out), "--max-steps", "64", "--domains", "SM", "--n-trajectories", "4"]
+    assert compare_ppo.main(argv) == 0
+    header, rows = read_csv(out / "ppo.csv")
+    assert len(rows) == 1 and rows[0]["task"] == "SM-0"
+    for key in ("steps_given", "ours_theta", "zero_policy", "PPO-MLP_at_budget", "PPO-linear_steps_to_ours"):
+        assert key in header
+    assert int(rows[0]["steps_given"]) >= 4 * 50
+    assert (out / "ppo.md").is_file() and (out / "ppo_summary.csv").is_file()
+
+
 @pytest.mark.slow
 def test_reproduce_full_protocol(tmp_path):
     """The reported run: 30 seeds of both figures on 2 processes (long)."""

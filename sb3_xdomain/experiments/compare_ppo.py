@@ -124,7 +124,10 @@ def run_seed(seed: int, config: dict[str, Any], tasks_per_domain: int, max_steps
             row: dict[str, Any] = {"seed": seed, "domain": domain, "task": name, "steps_given": budget,
                                    "ours_theta": ours, "zero_policy": zero}
             for variant in PPO_VARIANTS:
+                tic = time.perf_counter()
                 history = run_task_ppo(specs[name], variant, budget, max(max_steps, budget), seed)
+                print(f"seed {seed} {name} {variant}: {history[-1][0]} steps in {time.perf_counter() - tic:.0f} s",
+                      file=sys.stderr, flush=True)
                 row[f"{variant}_at_budget"] = at_budget(history, budget)
                 row[f"{variant}_steps_to_ours"] = steps_to_reach(history, ours)
                 row[f"{variant}_final"] = history[-1][1]
@@ -182,9 +185,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--hyperparams", default=None)
     parser.add_argument("--tasks-per-domain", type=int, default=1, help="Tasks of each domain PPO learns.")
     parser.add_argument("--max-steps", type=int, default=100_000, help="PPO's steps per task (at least the budget).")
+    parser.add_argument("--domains", nargs="+", default=None, help="Shorten the protocol (tests): these domains.")
+    parser.add_argument("--n-trajectories", type=int, default=None, help="Shorten the protocol (tests).")
     args = parser.parse_args(argv)
     start = time.perf_counter()
     config = load_config(args.hyperparams)
+    for key, value in (("domains", args.domains), ("n_trajectories", args.n_trajectories)):
+        if value is not None:
+            config["protocol"][key] = value
     seeds = list(range(args.seed_offset, args.seed_offset + args.seeds))
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
