@@ -19,7 +19,7 @@ import gymnasium as gym
 from .batched import BatchedVecEnv
 from .bicycle import BicycleEnv
 from .cartpole import CartPoleEnv, DoubleCartPoleEnv
-from .core import ControlEnv, LinearControlEnv
+from .core import ControlEnv, LinearControlEnv, stack_tasks
 from .helicopter import HelicopterEnv
 from .mass import DoubleMassEnv, SimpleMassEnv
 from .tasks import (
@@ -55,6 +55,7 @@ __all__ = [
     "reference_returns",
     "rollout_returns",
     "sample_task_parameters",
+    "stack_tasks",
 ]
 
 _ENTRY_POINTS = {

@@ -6,7 +6,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from .core import ArrayLike, ControlEnv, check_nonnegative, check_positive
+from .core import ArrayLike, ControlEnv, check_nonnegative, check_positive, sin_cos
 
 
 class CartPoleEnv(ControlEnv):
@@ -153,19 +153,19 @@ class CartPoleEnv(ControlEnv):
     def _derivatives(self, state: np.ndarray, action: np.ndarray) -> np.ndarray:
         big_m, m, g, d = self.cart_mass, self.pole_mass, self.gravity, self.damping
         half = 0.5 * self.pole_length
-        x_dot, theta, theta_dot = state[:, 1], state[:, 2], state[:, 3]
-        sin, cos = np.sin(theta), np.cos(theta)
+        x_dot, theta, theta_dot = state[1], state[2], state[3]
+        sin, cos = sin_cos(theta)
         # mass matrix [[a11, a12], [a12, a22]] and right-hand side (r1, r2) of Lagrange's equations
         a11 = big_m + m
         a12 = (m * half) * cos
         a22 = (4.0 / 3.0) * m * half * half
-        r1 = action[:, 0] - d * x_dot + (m * half) * theta_dot * theta_dot * sin
+        r1 = action[0] - d * x_dot + (m * half) * theta_dot * theta_dot * sin
         r2 = (m * g * half) * sin
         det = a11 * a22 - a12 * a12
         x_acc = (a22 * r1 - a12 * r2) / det
         theta_acc = (a11 * r2 - a12 * r1) / det
-        out = np.empty((state.shape[0], 4))
-        out[:, 0], out[:, 1], out[:, 2], out[:, 3] = x_dot, x_acc, theta_dot, theta_acc
+        out = np.empty_like(state)
+        out[0], out[1], out[2], out[3] = x_dot, x_acc, theta_dot, theta_acc
         return out
 
     def _advance(self, state: np.ndarray, action: np.ndarray) -> np.ndarray:
@@ -358,15 +358,17 @@ class DoubleCartPoleEnv(ControlEnv):
         }
 
     def _derivatives(self, state: np.ndarray, action: np.ndarray) -> np.ndarray:
-        x_dot, t1, w1, t2, w2 = state[:, 1], state[:, 2], state[:, 3], state[:, 4], state[:, 5]
-        s1, c1, s2, c2 = np.sin(t1), np.cos(t1), np.sin(t2), np.cos(t2)
-        s12, c12 = np.sin(t1 - t2), np.cos(t1 - t2)
+        x_dot, t1, w1, t2, w2 = state[1], state[2], state[3], state[4], state[5]
+        s1, c1 = sin_cos(t1)
+        s2, c2 = sin_cos(t2)
+        s12 = s1 * c2 - c1 * s2  # sin(θ₁ - θ₂)
+        c12 = c1 * c2 + s1 * s2  # cos(θ₁ - θ₂)
         # symmetric mass matrix [[a, b, c], [b, e, f], [c, f, i]]
         a, e, i = self._d11, self._d22, self._d33
         b = self._c1 * c1
         c = self._c2 * c2
         f = self._c12 * c12
-        r1 = action[:, 0] - self.damping * x_dot + self._c1 * w1 * w1 * s1 + self._c2 * w2 * w2 * s2
+        r1 = action[0] - self.damping * x_dot + self._c1 * w1 * w1 * s1 + self._c2 * w2 * w2 * s2
         r2 = self._g1 * s1 - self._c12 * w2 * w2 * s12
         r3 = self._g2 * s2 + self._c12 * w1 * w1 * s12
         # Cramer's rule with the cofactors of the symmetric matrix (elementwise, so exact row by row)
@@ -376,12 +378,12 @@ class DoubleCartPoleEnv(ControlEnv):
         k22 = a * i - c * c
         k23 = b * c - a * f
         k33 = a * e - b * b
-        det = a * k11 + b * k12 + c * k13
-        x_acc = (k11 * r1 + k12 * r2 + k13 * r3) / det
-        acc1 = (k12 * r1 + k22 * r2 + k23 * r3) / det
-        acc2 = (k13 * r1 + k23 * r2 + k33 * r3) / det
-        out = np.empty((state.shape[0], 6))
-        out[:, 0], out[:, 1], out[:, 2], out[:, 3], out[:, 4], out[:, 5] = x_dot, x_acc, w1, acc1, w2, acc2
+        inverse_det = 1.0 / (a * k11 + b * k12 + c * k13)
+        x_acc = (k11 * r1 + k12 * r2 + k13 * r3) * inverse_det
+        acc1 = (k12 * r1 + k22 * r2 + k23 * r3) * inverse_det
+        acc2 = (k13 * r1 + k23 * r2 + k33 * r3) * inverse_det
+        out = np.empty_like(state)
+        out[0], out[1], out[2], out[3], out[4], out[5] = x_dot, x_acc, w1, acc1, w2, acc2
         return out
 
     def _advance(self, state: np.ndarray, action: np.ndarray) -> np.ndarray:

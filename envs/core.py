@@ -10,6 +10,7 @@ depend on the batch size.
 
 from __future__ import annotations
 
+import copy
 import inspect
 import math
 from collections.abc import Sequence
@@ -88,6 +89,21 @@ def row_norm(x: np.ndarray) -> np.ndarray:
     for j in range(2, x.shape[1]):
         norm = np.hypot(norm, x[:, j], out=norm)
     return norm
+
+
+def sin_cos(angle: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(sin θ, cos θ)`` elementwise from one tangent of the half angle, ``t = tan(θ/2)``:
+    ``sin θ = 2t / (1 + t²)``, ``cos θ = (1 - t²) / (1 + t²)``.
+
+    Why: numpy vectorises float64 ``tan`` but not ``sin`` and ``cos`` (on this project's machines one ``tan`` of
+    900 values costs a third of one ``sin``), and the RK4 stages of the cart-poles evaluate both for every row
+    16 times a step. Within 2 ulp of ``np.sin``/``np.cos`` (tested); exact at the poles ``θ = ±π`` too, where
+    ``t`` is large but finite.
+    """
+    t = np.tan(0.5 * angle)
+    t_squared = t * t
+    inverse = 1.0 / (1.0 + t_squared)
+    return (2.0 * t) * inverse, (1.0 - t_squared) * inverse
 
 
 def affine_rows(x: np.ndarray, u: np.ndarray, columns: Sequence[tuple[int, int, np.ndarray]]) -> np.ndarray:
@@ -198,6 +214,8 @@ class ControlEnv(gym.Env[np.ndarray, np.ndarray]):
     dt: float
     integrator: str
     substeps: int = 1
+    #: Rows a simulator from :func:`stack_tasks` steps (``None``: any number).
+    _row_count: int | None = None
     state_cost_weight: float
     action_cost_weight: float
     start_mean: np.ndarray
@@ -277,6 +295,25 @@ class ControlEnv(gym.Env[np.ndarray, np.ndarray]):
         self._elapsed_steps = 0
 
     # -- the physics (subclasses) ---------------------------------------------------------------------------------
+    def _precompute(self) -> None:
+        """Constants derived from the physical parameters, once rather than in every step (override if any).
+
+        Elementwise in the parameters, so that :func:`stack_tasks` can call it with one value per row.
+        """
+
+    def _stack_parameters(self, systems: Sequence[ControlEnv], rows: Sequence[int]) -> None:
+        """Make this copy of ``systems[0]`` simulate ``rows[i]`` rows of each ``systems[i]`` (see :func:`stack_tasks`).
+
+        The default sets every physical parameter (:attr:`parameters`) to its per-row array and calls
+        :meth:`_precompute`: right for domains whose physics is elementwise in the parameters.
+        """
+        for name in self.parameters:
+            values = [np.asarray(system.parameters[name], dtype=np.float64) for system in systems]
+            if any(value.ndim != 0 for value in values):
+                raise ValueError(f"{type(self).__name__}: cannot stack the array parameter `{name}`")
+            setattr(self, name, np.repeat(np.array(values), rows))
+        self._precompute()
+
     def _advance(self, state: np.ndarray, action: np.ndarray) -> np.ndarray:
         """Absolute states after one step of ``dt`` from ``state`` (n, state_dim) under ``action`` (n, action_dim).
 
@@ -285,13 +322,25 @@ class ControlEnv(gym.Env[np.ndarray, np.ndarray]):
         raise NotImplementedError
 
     def _derivatives(self, state: np.ndarray, action: np.ndarray) -> np.ndarray:
-        """Time derivative ``ẋ = f(x, u)`` of each row (nonlinear domains)."""
+        """Time derivative ``ẋ = f(x, u)`` (nonlinear domains), component-major.
+
+        :param state: shape ``(state_dim, n)``: row ``k`` holds coordinate ``k`` of every copy (contiguous rows, so
+            each elementwise operation runs over one contiguous array of length ``n``).
+        :param action: shape ``(action_dim, n)``.
+        :return: shape ``(state_dim, n)``.
+        """
         raise NotImplementedError
 
     def _integrate(self, state: np.ndarray, action: np.ndarray) -> np.ndarray:
-        """``substeps`` steps of the chosen integrator on :meth:`_derivatives` (the nonlinear domains' _advance)."""
+        """``substeps`` steps of the chosen integrator on :meth:`_derivatives` (the nonlinear domains' _advance).
+
+        Works on the component-major transposes of ``state`` (n, state_dim) and ``action`` (n, action_dim):
+        numpy runs elementwise operations on contiguous rows faster than on strided columns.
+        """
         f = self._derivatives
         h = self.dt / self.substeps
+        state = np.ascontiguousarray(state.T)
+        action = np.ascontiguousarray(action.T)
         for _ in range(self.substeps):
             if self.integrator == "euler":
                 state = state + h * f(state, action)
@@ -302,7 +351,7 @@ class ControlEnv(gym.Env[np.ndarray, np.ndarray]):
             k3 = f(state + (0.5 * h) * k2, action)
             k4 = f(state + h * k3, action)
             state = state + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-        return state
+        return state.T
 
     @property
     def parameters(self) -> dict[str, Any]:
@@ -339,6 +388,8 @@ class ControlEnv(gym.Env[np.ndarray, np.ndarray]):
             raise ValueError(f"observations must have shape (n, {self.state_dim}), got {obs.shape}")
         if act.shape != (obs.shape[0], self.action_dim):
             raise ValueError(f"actions must have shape ({obs.shape[0]}, {self.action_dim}), got {act.shape}")
+        if self._row_count is not None and obs.shape[0] != self._row_count:
+            raise ValueError(f"this stacked simulator steps exactly {self._row_count} rows, got {obs.shape[0]}")
         # Scalar bounds when all dimensions share one: numpy's broadcasting path is several times slower.
         low, high = self._clip_bounds
         act = np.minimum(np.maximum(act, low), high)
@@ -437,6 +488,61 @@ class LinearControlEnv(ControlEnv):
     def _advance(self, state: np.ndarray, action: np.ndarray) -> np.ndarray:
         return affine_rows(state, action, self._columns)
 
+    def _stack_parameters(self, systems: Sequence[ControlEnv], rows: Sequence[int]) -> None:
+        # Per-row columns of A_d and B_d: the union of the systems' nonzero columns, in affine_rows' order, so
+        # each row's sum has the same terms in the same order as its own system's (plus exact zeros).
+        matrices = [(system._a_d, system._b_d) for system in systems]  # type: ignore[attr-defined]
+        used = sorted({(source, j) for a_d, b_d in matrices for source, j, _ in matrix_columns(a_d, b_d)})
+        self._columns = [
+            (source, j, np.concatenate([np.repeat(m[source][:, j : j + 1], r, axis=1) for m, r in zip(matrices, rows)],
+                                       axis=1))
+            for source, j in used
+        ]
+
     def linearize(self) -> tuple[np.ndarray, np.ndarray]:
         """The exact one-step matrices ``(A_d, B_d)`` (copies)."""
         return self._a_d.copy(), self._b_d.copy()
+
+
+#: Settings that tasks stepped together by :func:`stack_tasks` must share (only the physics may differ).
+STACK_SHARED_SETTINGS: tuple[str, ...] = (
+    "dt", "horizon", "integrator", "substeps", "state_cost_weight", "action_cost_weight", "goal", "action_bound",
+)
+
+
+def stack_tasks(systems: Sequence[ControlEnv], rows: Sequence[int]) -> ControlEnv:
+    """One simulator that steps several tasks of one domain in one :meth:`~ControlEnv.batch_step` call.
+
+    Rows ``sum(rows[:i]) … sum(rows[:i + 1]) - 1`` follow ``systems[i]``: its physical parameters are stored per
+    row, so each row is computed with exactly the operations of its own system and the result equals
+    ``systems[i].batch_step`` on those rows bit for bit — what batching several tasks' trajectories needs, since
+    the per-call cost of numpy's elementwise operations, not the arithmetic, dominates small batches.
+
+    The result is only a batched simulator (its :meth:`~ControlEnv.batch_step` takes exactly ``sum(rows)`` rows);
+    draw start states with each task's own :meth:`~ControlEnv.batch_reset`.
+
+    :param systems: Environments of one class (unwrapped), equal in :data:`STACK_SHARED_SETTINGS`; a system may
+        appear several times.
+    :param rows: Rows of each system.
+    :raises ValueError: When the systems are of different classes or differ in a shared setting.
+    """
+    if not systems or len(systems) != len(rows) or any(int(r) < 1 for r in rows):
+        raise ValueError(f"stack_tasks needs one row count >= 1 per system, got {len(systems)} systems and {rows!r}")
+    first = systems[0]
+    for system in systems[1:]:
+        if type(system) is not type(first):
+            raise ValueError(
+                f"stack_tasks: the systems must be of one class, got {type(first).__name__} and "
+                f"{type(system).__name__}"
+            )
+        for name in STACK_SHARED_SETTINGS:
+            if not np.array_equal(getattr(system, name), getattr(first, name)):
+                raise ValueError(
+                    f"stack_tasks: the systems differ in `{name}` ({getattr(first, name)!r} vs "
+                    f"{getattr(system, name)!r}); only the physical parameters may differ"
+                )
+    stacked = copy.copy(first)
+    stacked.state = None
+    stacked._stack_parameters(systems, [int(r) for r in rows])
+    stacked._row_count = int(sum(rows))
+    return stacked

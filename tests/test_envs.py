@@ -28,7 +28,9 @@ from sb3_xdomain.envs import (
     reference_returns,
     rollout_returns,
     sample_task_parameters,
+    stack_tasks,
 )
+from sb3_xdomain.envs.core import sin_cos
 
 ALL_IDS = sorted(ENV_IDS.values())
 UNSTABLE = ("CP", "DCP", "Bike", "HC")
@@ -176,6 +178,48 @@ def test_batch_step_equals_single_step(env_id):
     before = env.state.copy()
     env.batch_step(obs, actions)
     assert np.array_equal(env.state, before)
+
+
+@pytest.mark.parametrize("domain", DOMAINS)
+def test_stacked_tasks_step_like_each_task(domain):
+    # three tasks of a domain in one simulator: every row bit for bit as its own task's simulator, for 30 steps
+    systems = [spec.make().unwrapped for spec in make_paper_suite(seed=4, domains=(domain,))]
+    physics = {tuple(np.concatenate([np.ravel(v) for v in s.parameters.values()])) for s in systems}
+    assert len(physics) == 3  # the tasks differ
+    rows = [5, 1, 7]
+    stacked = stack_tasks([systems[0], systems[1], systems[2]], rows)
+    rng = np.random.default_rng(1)
+    obs = np.concatenate([s.batch_reset(r, rng) for s, r in zip(systems, rows)]) * 3.0
+    bounds = np.cumsum([0, *rows])
+    for _ in range(30):
+        actions = rng.normal(size=(sum(rows), systems[0].action_dim)) * systems[0].action_bound
+        next_obs, rewards, _ = stacked.batch_step(obs, actions)
+        for system, lo, hi in zip(systems, bounds[:-1], bounds[1:]):
+            own_obs, own_rewards, _ = system.batch_step(obs[lo:hi], actions[lo:hi])
+            assert np.array_equal(next_obs[lo:hi], own_obs) and np.array_equal(rewards[lo:hi], own_rewards)
+        obs = next_obs
+    with pytest.raises(ValueError, match="exactly 13 rows"):
+        stacked.batch_step(obs[:4], actions[:4])
+
+
+def test_stack_tasks_refuses_what_it_cannot_stack():
+    with pytest.raises(ValueError, match="one class"):
+        stack_tasks([CartPoleEnv(), DoubleCartPoleEnv()], [2, 2])
+    with pytest.raises(ValueError, match="differ in `dt`"):
+        stack_tasks([CartPoleEnv(), CartPoleEnv(dt=0.02)], [2, 2])
+    with pytest.raises(ValueError, match="row count"):
+        stack_tasks([CartPoleEnv()], [0])
+
+
+def test_sin_cos_matches_numpy():
+    angle = np.concatenate([np.linspace(-40.0, 40.0, 400_001), [np.pi, -np.pi, 0.0, np.pi / 2, 1e-300, -1e-12]])
+    sin, cos = sin_cos(angle)
+    # within 2 ulp of 1 (the largest value): absolute, since both formulas are sums of O(1) terms
+    assert np.max(np.abs(sin - np.sin(angle))) <= 2 * np.spacing(1.0)
+    assert np.max(np.abs(cos - np.cos(angle))) <= 2 * np.spacing(1.0)
+    # relative accuracy where sin is tiny (small angles), as the pendulums near upright need
+    small = np.array([1e-300, 1e-12, -3e-8])
+    np.testing.assert_allclose(sin_cos(small)[0], np.sin(small), rtol=4e-16)
 
 
 @pytest.mark.parametrize("env_id", ALL_IDS)
@@ -349,7 +393,7 @@ def test_cart_pole_matches_gymnasium_equations():
     temp = (force + 0.1 * half * theta_dot**2 * np.sin(theta)) / total
     theta_acc = (9.8 * np.sin(theta) - np.cos(theta) * temp) / (half * (4 / 3 - 0.1 * np.cos(theta) ** 2 / total))
     x_acc = temp - 0.1 * half * theta_acc * np.cos(theta) / total
-    assert np.allclose(env._derivatives(state, np.array([[force]])), [[x_dot, x_acc, theta_dot, theta_acc]])
+    assert np.allclose(env._derivatives(state.T, np.array([[force]])).T, [[x_dot, x_acc, theta_dot, theta_acc]])
 
 
 def test_linear_integrators():
@@ -378,7 +422,7 @@ def test_linearize_predicts_small_motions(env_id):
 def test_falling_directions():
     # the pole leaning towards +x falls further; a push towards +x tilts it back
     cp = CartPoleEnv()
-    d = cp._derivatives(np.array([[0.0, 0.0, 0.1, 0.0], [0.0, 0.0, 0.0, 0.0]]), np.array([[0.0], [5.0]]))
+    d = cp._derivatives(np.array([[0.0, 0.0, 0.1, 0.0], [0.0, 0.0, 0.0, 0.0]]).T, np.array([[0.0, 5.0]])).T
     assert d[0, 3] > 0 and d[1, 3] < 0 and d[1, 1] > 0
     # the bicycle leaning right falls right; steering right lifts it
     bike = BicycleEnv()

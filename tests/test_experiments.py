@@ -66,6 +66,24 @@ def test_stacked_curves_match_policy_gradient_curve(name, normalize_step):
     assert not np.allclose(curves[1], reference)
 
 
+def test_curves_of_several_tasks_match_each_task():
+    # the three CP tasks (and two starts each) stepped together equal each task's own stacked curves
+    stream = make_suite_stream(suite_seed=3, tasks_per_domain=3, domains=("CP",))
+    model = PG("LinearGaussianPolicy", stream, n_trajectories=8, seed=0)
+    tasks = list(stream.tasks)
+    shape = model._policy_shape(tasks[0])
+    starts = [np.zeros(shape), np.full(shape, 0.05)]
+    sigma = model.policy.current_sigma
+    together = policy_gradient_curves([model._sampler(t) for t in tasks for _ in starts], model.base_learner,
+                                      starts * len(tasks), sigma, 3, 8, seed=[11, 11, 12, 12, 13, 13])
+    for index, task in enumerate(tasks):
+        alone = policy_gradient_curves(model._sampler(task), model.base_learner, starts, sigma, 3, 8, seed=11 + index)
+        np.testing.assert_array_equal(together[2 * index : 2 * index + 2], alone)
+    assert not np.allclose(together[0], together[2])  # the tasks differ
+    with pytest.raises(ValueError, match="2 starts, 1 samplers"):
+        policy_gradient_curves([model._sampler(tasks[0])], model.base_learner, starts, sigma, 1, 8, seed=[1, 2])
+
+
 def test_t_interval_and_jumpstart():
     mean, low, high = t_interval(np.array([1.0, 2.0, 3.0]))
     assert mean == pytest.approx(2.0)

@@ -12,7 +12,7 @@ helicopter), then the novel domain's tasks join the stream as a new group (a new
 gets ``novel_rounds`` lifelong rounds, in turn, so that Ψ_g and the codes are fitted; PGELLA learns the same tasks
 with the same rounds from a fresh knowledge base (its other domains' bases cannot help it), PG from scratch.
 
-All curves of a task are sampled together (:func:`policy_gradient_curves`): the same numbers as
+All curves of a domain's tasks are sampled together (:func:`policy_gradient_curves`): the same numbers as
 :func:`sb3_xdomain.common.evaluation.policy_gradient_curve` with the same seed, one simulator call for all of them.
 Every curve of a task starts from the same seed, so the methods are compared on the same start states and noise
 (common random numbers).
@@ -33,6 +33,7 @@ from sb3_xdomain.common.callbacks import StopTrainingWhenAllTasksSeen
 from sb3_xdomain.common.sampling import BatchedSampler, TrajectorySampler, policy_features
 from sb3_xdomain.common.suites import make_suite_stream
 from sb3_xdomain.common.task_stream import MultiDomainTaskStream, Task
+from sb3_xdomain.envs import stack_tasks
 
 #: The methods of Figure 2 and 3, in plotting order, and the class that learns each.
 METHODS: tuple[str, ...] = ("CrossDomainPGELLA", "PGELLA", "PG")
@@ -102,7 +103,30 @@ class SeedResult:
 
 
 # ---------------------------------------------------------------------------------------------------- curves
+def _stacked_system(samplers: Sequence[TrajectorySampler], n_trajectories: int) -> Any:
+    """
+    The simulator that steps ``n_trajectories`` rows for each of ``samplers`` (one per curve) in one call: the
+    task's own env when all curves are on one task, else :func:`sb3_xdomain.envs.stack_tasks` of their envs.
+
+    :raises _NeedsGeneralPath: When the curves cannot be stepped together (not batched samplers, different
+        trajectory lengths or features, or envs :func:`~sb3_xdomain.envs.stack_tasks` refuses).
+    """
+    if not all(isinstance(sampler, BatchedSampler) for sampler in samplers):
+        raise _NeedsGeneralPath
+    first = samplers[0]
+    if any(s.horizon != first.horizon or s.use_bias != first.use_bias for s in samplers):
+        raise _NeedsGeneralPath
+    systems = [sampler.env.unwrapped for sampler in samplers]
+    if all(system is systems[0] for system in systems):
+        return systems[0]
+    try:
+        return stack_tasks(systems, [n_trajectories] * len(systems))
+    except (ValueError, AttributeError):
+        raise _NeedsGeneralPath from None
+
+
 def _sample_stacked(
+    system: Any,
     samplers: Sequence[TrajectorySampler],
     weights: Sequence[np.ndarray],
     sigma: float,
@@ -110,22 +134,25 @@ def _sample_stacked(
     rngs: Sequence[np.random.Generator],
 ) -> list[Trajectories]:
     """
-    :meth:`BatchedSampler.sample` for several policies on one task, in one simulator call per step.
+    :meth:`BatchedSampler.sample` for several policies (on one task or on several tasks of one domain), in one
+    simulator call per step.
 
-    Each policy draws its start states and noise from its own generator exactly as ``BatchedSampler.sample``
-    does, and the simulator is row-wise (bit-identical whatever the batch size, see ``sb3_xdomain.envs.core``),
-    so every batch equals the one ``samplers[i].sample(weights[i], sigma, n_trajectories, rngs[i])`` would give.
+    Each policy draws its start states (from its own task) and noise from its own generator exactly as
+    ``BatchedSampler.sample`` does, and the simulator is row-wise (bit-identical whatever the batch size and
+    whichever tasks share it, see ``sb3_xdomain.envs.core``), so every batch equals the one
+    ``samplers[i].sample(weights[i], sigma, n_trajectories, rngs[i])`` would give.
+
+    :param system: :func:`_stacked_system` of ``samplers``.
     """
     sampler = samplers[0]
-    system = sampler.env.unwrapped
     n_policies, n, horizon = len(weights), n_trajectories, sampler.horizon
     n_a, n_x = weights[0].shape
     features = np.empty((n_policies, n, horizon, n_x))
     actions = np.empty((n_policies, n, horizon, n_a))
     rewards = np.empty((n_policies * n, horizon))
     starts, noises = [], []
-    for rng in rngs:
-        starts.append(system.batch_reset(n, rng))
+    for policy_sampler, rng in zip(samplers, rngs):
+        starts.append(policy_sampler.env.unwrapped.batch_reset(n, rng))
         noises.append(rng.standard_normal((horizon, n, n_a)))
     observation = np.concatenate(starts)
     noise = np.concatenate(noises, axis=1)  # (horizon, n_policies * n, n_a)
@@ -167,47 +194,56 @@ def _policy_step(learner: BaseLearner, theta: np.ndarray, sigma: float, batch: T
 
 
 def policy_gradient_curves(
-    sampler: TrajectorySampler,
+    sampler: TrajectorySampler | Sequence[TrajectorySampler],
     learner: BaseLearner,
     starts: Sequence[np.ndarray],
     sigma: float,
     n_iterations: int,
     n_trajectories: int,
-    seed: int,
+    seed: int | Sequence[int],
 ) -> np.ndarray:
     """
-    Learning curves of the base learner on one task from several start policies (paper Fig. 2: the return of
-    every iteration's batch), sampled together.
+    Learning curves of the base learner from several start policies (paper Fig. 2: the return of every
+    iteration's batch), on one task or on several tasks of one domain, sampled together.
 
     Curve ``i`` is the one :func:`~sb3_xdomain.common.evaluation.policy_gradient_curve` gives from
-    ``starts[i]`` with ``seed``: every curve has a generator seeded ``seed``, so all start from the same start
-    states and noise (common random numbers); the stacking only saves simulator calls.
+    ``starts[i]`` on its task with its seed: every curve has its own generator, so curves with one seed start
+    from the same start states and noise (common random numbers); the stacking only saves simulator calls
+    (tasks of one domain share a simulator through :func:`sb3_xdomain.envs.stack_tasks`).
 
-    :param sampler: The task's sampler (``model._sampler(task)``).
+    :param sampler: The task's sampler (``model._sampler(task)``), or one per start.
     :param learner: The base learner (eNAC) whose steps the curves follow.
     :param starts: Start weights, each ``(n_a, n_x)``.
     :param sigma: Exploration noise σ.
     :param n_iterations: Policy-gradient iterations.
     :param n_trajectories: Trajectories per iteration.
-    :param seed: Seed of every curve's generator.
+    :param seed: Seed of every curve's generator, or one per start.
     :return: ``(len(starts), n_iterations + 1)``.
     """
+    samplers = [sampler] * len(starts) if isinstance(sampler, TrajectorySampler) else list(sampler)
+    seeds = [seed] * len(starts) if isinstance(seed, int | np.integer) else list(seed)
+    if not len(samplers) == len(seeds) == len(starts):
+        raise ValueError(f"got {len(starts)} starts, {len(samplers)} samplers and {len(seeds)} seeds")
     weights = [np.array(start, dtype=np.float64, copy=True) for start in starts]
-    rngs = [np.random.default_rng(seed) for _ in weights]
+    rngs = [np.random.default_rng(int(s)) for s in seeds]
     curves = np.empty((len(weights), n_iterations + 1))
-    stackable = isinstance(sampler, BatchedSampler)
+    try:
+        system = _stacked_system(samplers, n_trajectories)
+        stackable = len({w.shape for w in weights}) == 1
+    except _NeedsGeneralPath:
+        stackable = False
     for iteration in range(n_iterations + 1):
         batches: list[Trajectories] | None = None
         if stackable:
             states = [rng.bit_generator.state for rng in rngs]
             try:
-                batches = _sample_stacked([sampler] * len(weights), weights, sigma, n_trajectories, rngs)
+                batches = _sample_stacked(system, samplers, weights, sigma, n_trajectories, rngs)
             except _NeedsGeneralPath:
                 for rng, state in zip(rngs, states):
                     rng.bit_generator.state = state
                 stackable, batches = False, None
         if batches is None:
-            batches = [sampler.sample(w, sigma, n_trajectories, rng) for w, rng in zip(weights, rngs)]
+            batches = [s.sample(w, sigma, n_trajectories, rng) for s, w, rng in zip(samplers, weights, rngs)]
         for i, batch in enumerate(batches):
             curves[i, iteration] = float(np.mean(batch.returns))
             if iteration < n_iterations:
@@ -274,25 +310,38 @@ def _evaluate_tasks(
     seed: int,
     on_task: Callable[[], None] | None = None,
 ) -> np.ndarray:
-    """Curves ``(n_methods, n_tasks, n_iterations + 1)``; a method whose model is ``None`` starts from zeros."""
+    """
+    Curves ``(n_methods, n_tasks, n_iterations + 1)``; a method whose model is ``None`` starts from zeros.
+
+    The curves of all tasks of a group (a domain) are sampled together; each task's curves use the seed of its
+    position ``j`` in ``tasks``, so the numbers do not depend on the grouping.
+    """
     sigma = owner.policy.current_sigma
     learner = owner.base_learner
     out = np.empty((len(models), len(tasks), protocol.eval_iterations + 1))
+    groups: dict[str, list[int]] = {}
     for j, task in enumerate(tasks):
-        starts = []
-        for model in models.values():
-            if model is None or not model.knowledge.has_task(task.name):
-                # Standard PG, or a task the lifelong run never met (only with a rounds cap): the default start.
-                starts.append(np.zeros(owner._policy_shape(task)))
-            else:
-                starts.append(model.transferred_weights(task.name))
-        curve_seed = int(np.random.SeedSequence([seed, j, 7]).generate_state(1)[0])
-        out[:, j] = policy_gradient_curves(
-            owner._sampler(task), learner, starts, sigma, protocol.eval_iterations, protocol.n_trajectories,
-            curve_seed,
+        groups.setdefault(task.group, []).append(j)
+    for indices in groups.values():
+        samplers, starts, seeds = [], [], []
+        for j in indices:
+            task = tasks[j]
+            curve_seed = int(np.random.SeedSequence([seed, j, 7]).generate_state(1)[0])
+            for model in models.values():
+                if model is None or not model.knowledge.has_task(task.name):
+                    # Standard PG, or a task the lifelong run never met (only with a rounds cap): the default start.
+                    starts.append(np.zeros(owner._policy_shape(task)))
+                else:
+                    starts.append(model.transferred_weights(task.name))
+                samplers.append(owner._sampler(task))
+                seeds.append(curve_seed)
+        curves = policy_gradient_curves(
+            samplers, learner, starts, sigma, protocol.eval_iterations, protocol.n_trajectories, seeds
         )
-        if on_task is not None:
-            on_task()
+        for position, j in enumerate(indices):
+            out[:, j] = curves[position * len(models) : (position + 1) * len(models)]
+            if on_task is not None:
+                on_task()
     return out
 
 
