@@ -179,6 +179,24 @@ def test_compare_ppo_smoke(tmp_path):
     assert (out / "ppo.md").is_file() and (out / "ppo_summary.csv").is_file()
 
 
+def test_ablations_smoke(tmp_path):
+    from sb3_xdomain.experiments import ablations
+
+    out = tmp_path / "abl"
+    argv = ["--only", "chosen", "cd_psi_random", "f3_rounds3", "--seeds", "2", "--eval-iterations", "2", "--out",
+            str(out), "--extra", "--rounds-cap", "4", "--n-trajectories", "4", "--domains", "SM", "HC",
+            "--tasks-per-domain", "1"]
+    assert ablations.main(argv) == 0
+    header, rows = read_csv(out / "ablations.csv")
+    assert header == ["figure", "variant", "quantity", "domain", "mean", "ci_low", "ci_high", "n_seeds"]
+    quantities = {(r["variant"], r["quantity"]) for r in rows}
+    assert {("chosen", "PG-lifelong"), ("chosen", "CD − PG-ELLA"), ("cd_psi_random", "CrossDomainPGELLA"),
+            ("f3_rounds3", "PG after 3")} <= quantities
+    assert all(r["n_seeds"] == "2" for r in rows)
+    # the Figure 3 variant ran r = 3 iterations more, so PG after 3 sums as many (2 + 1) as the others
+    assert "| f3_rounds3 | 3 lifelong rounds per novel task (r = 3) | 3 |" in (out / "ablations.md").read_text()
+
+
 @pytest.mark.slow
 def test_reproduce_full_protocol(tmp_path):
     """The reported run: 30 seeds of both figures on 2 processes (long)."""
