@@ -165,7 +165,7 @@ def test_tune_smoke(tmp_path, stage):
         assert config[section][key] == value
 
 
-def test_compare_ppo_smoke(tmp_path):
+def test_compare_ppo_smoke(tmp_path, capsys):
     from sb3_xdomain.experiments import compare_ppo
 
     out = tmp_path / "ppo"
@@ -177,6 +177,10 @@ def test_compare_ppo_smoke(tmp_path):
         assert key in header
     assert int(rows[0]["steps_given"]) >= 4 * 50
     assert (out / "ppo.md").is_file() and (out / "ppo_summary.csv").is_file()
+    # a second run reuses the finished seed and writes the same table
+    assert compare_ppo.main(argv) == 0
+    assert "Reusing 1 cached seed" in capsys.readouterr().err
+    assert read_csv(out / "ppo.csv")[1] == rows
 
 
 def test_ablations_smoke(tmp_path):

@@ -21,7 +21,8 @@ Reported per task, on the same 100 start states: the return of our transferred p
 mean action (``ours_theta``), of the zero policy standard PG starts from, of PPO after the lifelong run's budget
 (linear interpolation of the evaluations around it), and the steps PPO needs to first reach ``ours_theta`` (up to
 ``--max-steps``; ``inf`` when it never does). Writes ``ppo.csv`` (one row per seed and task), ``ppo_summary.csv``
-(per domain), ``ppo_curves.csv`` (PPO's evaluations) and ``ppo.md``.
+(per domain), ``ppo_curves.csv`` (PPO's evaluations) and ``ppo.md``. Each finished seed is kept in
+``OUT/seeds/ppo_<seed>.json`` (with the settings it ran with), so an interrupted run continues where it stopped.
 """
 
 from __future__ import annotations
@@ -30,8 +31,10 @@ import argparse
 import concurrent.futures
 import json
 import multiprocessing
+import os
 import pathlib
 import sys
+import tempfile
 import time
 from typing import Any
 
@@ -175,6 +178,32 @@ def summarise(rows: list[dict[str, Any]]) -> tuple[list[tuple[Any, ...]], str]:
     return [header, *table], "\n".join(lines) + "\n"
 
 
+def _seed_file(out: pathlib.Path, seed: int) -> pathlib.Path:
+    return out / "seeds" / f"ppo_{seed}.json"
+
+
+def _load_seed(out: pathlib.Path, seed: int, settings: dict[str, Any]) -> dict[str, Any] | None:
+    """A finished seed's result, if it ran with the same settings (else it is redone)."""
+    try:
+        stored = json.loads(_seed_file(out, seed).read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+    if stored.get("settings") != json.loads(json.dumps(settings)):
+        return None
+    return stored["result"]
+
+
+def _save_seed(out: pathlib.Path, seed: int, settings: dict[str, Any], result: dict[str, Any]) -> dict[str, Any]:
+    """Keep a finished seed (atomically: a temporary file, then ``os.replace``)."""
+    path = _seed_file(out, seed)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle, temporary = tempfile.mkstemp(prefix=".ppo.", suffix=".json", dir=path.parent)
+    with os.fdopen(handle, "w") as stream:
+        json.dump({"settings": settings, "result": result}, stream)
+    os.replace(temporary, path)
+    return json.loads(path.read_text())["result"]
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m sb3_xdomain.experiments.compare_ppo", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -196,14 +225,24 @@ def main(argv: list[str] | None = None) -> int:
     seeds = list(range(args.seed_offset, args.seed_offset + args.seeds))
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    results = []
+    settings = {"hyperparams": hyperparams_of(config), "protocol": config["protocol"],
+                "tasks_per_domain": args.tasks_per_domain, "max_steps": args.max_steps}
+    cached = {seed: _load_seed(out, seed, settings) for seed in seeds}
+    todo = [seed for seed in seeds if cached[seed] is None]
+    if len(todo) < len(seeds):
+        print(f"Reusing {len(seeds) - len(todo)} cached seed(s) from {out / 'seeds'}.", file=sys.stderr)
     if args.jobs <= 1:
-        results = [run_seed(seed, config, args.tasks_per_domain, args.max_steps) for seed in seeds]
+        for seed in todo:
+            cached[seed] = _save_seed(out, seed, settings, run_seed(seed, config, args.tasks_per_domain,
+                                                                    args.max_steps))
     else:
         context = multiprocessing.get_context("spawn")
         with concurrent.futures.ProcessPoolExecutor(args.jobs, mp_context=context) as pool:
-            futures = [pool.submit(run_seed, seed, config, args.tasks_per_domain, args.max_steps) for seed in seeds]
-            results = [future.result() for future in futures]
+            futures = {pool.submit(run_seed, seed, config, args.tasks_per_domain, args.max_steps): seed
+                       for seed in todo}
+            for future in concurrent.futures.as_completed(futures):
+                cached[futures[future]] = _save_seed(out, futures[future], settings, future.result())
+    results = [cached[seed] for seed in seeds]
     rows = [row for result in results for row in result["rows"]]
     keys = list(rows[0])
     write_csv_atomic(out / "ppo.csv", keys, [[row[k] for k in keys] for row in rows])
