@@ -101,9 +101,14 @@ def sin_cos(angle: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     ``t`` is large but finite.
     """
     t = np.tan(0.5 * angle)
-    t_squared = t * t
-    inverse = 1.0 / (1.0 + t_squared)
-    return (2.0 * t) * inverse, (1.0 - t_squared) * inverse
+    cos = t * t
+    inverse = cos + 1.0
+    np.divide(1.0, inverse, out=inverse)  # 1 / (1 + t²); in place: the arrays are small, the calls are the cost
+    np.subtract(1.0, cos, out=cos)
+    cos *= inverse
+    t += t
+    t *= inverse
+    return t, cos
 
 
 def affine_rows(x: np.ndarray, u: np.ndarray, columns: Sequence[tuple[int, int, np.ndarray]]) -> np.ndarray:

@@ -208,3 +208,12 @@ def test_reproduce_full_protocol(tmp_path):
     assert reproduce.main(["--figure", "all", "--seeds", "30", "--jobs", "2", "--out", str(out), "--quiet"]) == 0
     _, rows = read_csv(out / "jumpstart.csv")
     assert len(rows) == 12 and all(r["n_seeds"] == "30" for r in rows)
+
+
+def test_curves_benchmark_runs_and_agrees():
+    from sb3_xdomain.benchmarks import curves_benchmark
+
+    # run() raises unless the three ways of sampling give the same curves bit for bit, on all six domains
+    rows = curves_benchmark.run(iterations=1, n_trajectories=4)
+    assert [row[0] for row in rows] == list(curves_benchmark.DOMAINS)
+    assert all(seconds > 0 for row in rows for seconds in row[1:])

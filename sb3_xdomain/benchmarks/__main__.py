@@ -1,4 +1,4 @@
-"""``python -m sb3_xdomain.benchmarks {envs,kb,round}``: the project's speed measurements."""
+"""``python -m sb3_xdomain.benchmarks {envs,kb,round,curves}``: the project's speed measurements."""
 
 from __future__ import annotations
 
@@ -11,6 +11,7 @@ def main(argv: list[str] | None = None) -> None:
         "envs": "sb3_xdomain.benchmarks.envs_benchmark",
         "kb": "sb3_xdomain.benchmarks.kb_benchmark",
         "round": "sb3_xdomain.benchmarks.round_benchmark",
+        "curves": "sb3_xdomain.benchmarks.curves_benchmark",
     }
     if not argv or argv[0] not in commands:
         print(f"usage: python -m sb3_xdomain.benchmarks {{{','.join(commands)}}} [options]", file=sys.stderr)
