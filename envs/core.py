@@ -95,10 +95,11 @@ def sin_cos(angle: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``(sin θ, cos θ)`` elementwise from one tangent of the half angle, ``t = tan(θ/2)``:
     ``sin θ = 2t / (1 + t²)``, ``cos θ = (1 - t²) / (1 + t²)``.
 
-    Why: numpy vectorises float64 ``tan`` but not ``sin`` and ``cos`` (on this project's machines one ``tan`` of
-    900 values costs a third of one ``sin``), and the RK4 stages of the cart-poles evaluate both for every row
-    16 times a step. Within 2 ulp of ``np.sin``/``np.cos`` (tested); exact at the poles ``θ = ±π`` too, where
-    ``t`` is large but finite.
+    Why: numpy (2.x, x86-64) runs float64 ``tan`` through SIMD kernels but ``sin`` and ``cos`` through scalar
+    code — one ``tan`` of 900 values costs about a third of one ``sin`` where measured (``python -m
+    sb3_xdomain.benchmarks curves`` prints the comparison) — and the RK4 stages of the cart-poles need both for
+    every row 16 times a step. Within 2 ulp of ``np.sin``/``np.cos`` (tested); at ``θ = ±π`` too, where ``t`` is
+    large but finite.
     """
     t = np.tan(0.5 * angle)
     cos = t * t
