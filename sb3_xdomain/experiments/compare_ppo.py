@@ -31,10 +31,8 @@ import argparse
 import concurrent.futures
 import json
 import multiprocessing
-import os
 import pathlib
 import sys
-import tempfile
 import time
 from typing import Any
 
@@ -42,7 +40,7 @@ import numpy as np
 
 from sb3_xdomain.experiments.config import hyperparams_of, load_config, make_protocol
 from sb3_xdomain.experiments.protocol import learn_until_all_seen, make_model
-from sb3_xdomain.experiments.results import write_csv_atomic
+from sb3_xdomain.experiments.results import write_csv_atomic, write_text_atomic
 
 PPO_VARIANTS: dict[str, dict[str, Any]] = {"PPO-MLP": {}, "PPO-linear": {"net_arch": []}}
 N_EVAL = 100
@@ -194,13 +192,9 @@ def _load_seed(out: pathlib.Path, seed: int, settings: dict[str, Any]) -> dict[s
 
 
 def _save_seed(out: pathlib.Path, seed: int, settings: dict[str, Any], result: dict[str, Any]) -> dict[str, Any]:
-    """Keep a finished seed (atomically: a temporary file, then ``os.replace``)."""
+    """Keep a finished seed (written atomically); returns it as it will be read back (tuples become lists)."""
     path = _seed_file(out, seed)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(prefix=".ppo.", suffix=".json", dir=path.parent)
-    with os.fdopen(handle, "w") as stream:
-        json.dump({"settings": settings, "result": result}, stream)
-    os.replace(temporary, path)
+    write_text_atomic(path, json.dumps({"settings": settings, "result": result}))
     return json.loads(path.read_text())["result"]
 
 

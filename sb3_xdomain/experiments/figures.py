@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import os
 import pathlib
-import tempfile
 
 import matplotlib
 
@@ -15,6 +13,7 @@ import numpy as np
 from sb3_xdomain.experiments.results import (
     AUC_ITERATIONS,
     PAPER_JUMPSTART,
+    atomic_path,
     auc_values,
     jumpstart_values,
     t_interval,
@@ -28,17 +27,11 @@ DOMAIN_TITLES = {"SM": "Simple mass", "DM": "Double mass", "CP": "Cart-pole", "D
 
 
 def _save(fig: plt.Figure, path: str | pathlib.Path) -> None:
-    path = pathlib.Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
-    os.close(handle)
     try:
-        fig.savefig(temporary, dpi=120)
-        os.replace(temporary, path)
+        with atomic_path(path) as temporary:
+            fig.savefig(temporary, dpi=120)
     finally:
         plt.close(fig)
-        if os.path.exists(temporary):
-            os.remove(temporary)
 
 
 def _curve_panel(ax: plt.Axes, methods: dict[str, np.ndarray], title: str) -> None:

@@ -36,7 +36,6 @@ import pathlib
 import platform
 import queue
 import sys
-import tempfile
 import time
 from importlib import metadata
 from typing import Any
@@ -58,6 +57,7 @@ from sb3_xdomain.experiments.results import (
     CURVES_HEADER,
     DIFFERENCE_HEADER,
     JUMPSTART_HEADER,
+    atomic_path,
     auc_rows,
     curve_rows,
     difference_rows,
@@ -65,6 +65,7 @@ from sb3_xdomain.experiments.results import (
     jumpstart_rows,
     summary_markdown,
     write_csv_atomic,
+    write_text_atomic,
 )
 
 PACKAGES = ("sb3-xdomain", "stable-baselines3", "gymnasium", "numpy", "scipy", "scikit-learn", "torch", "optuna",
@@ -78,17 +79,10 @@ def seed_path(out: pathlib.Path, figure: int, seed: int) -> pathlib.Path:
 
 def save_seed(path: pathlib.Path, result: SeedResult, key: str) -> None:
     """Store one seed's result atomically (a temporary file in the same folder, then ``os.replace``)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".npz", dir=path.parent)
-    os.close(handle)
     meta = {"methods": result.methods, "tasks": result.tasks, "domains": result.domains, "rounds": result.rounds,
             "wall_time": result.wall_time, "fingerprint": key}
-    try:
+    with atomic_path(path) as temporary:
         np.savez(temporary, curves=result.curves, meta=np.array(json.dumps(meta)))
-        os.replace(temporary, path)
-    finally:
-        if os.path.exists(temporary):
-            os.remove(temporary)
 
 
 def load_seed(path: pathlib.Path, key: str | None = None) -> SeedResult | None:
@@ -360,10 +354,7 @@ def main(argv: list[str] | None = None) -> int:
     history.append({"date": time.strftime("%Y-%m-%d %H:%M:%S"), "wall_time_s": wall_time, "jobs": args.jobs,
                     "figures": figures, "seeds_computed": run_info["seeds_computed"]})
     run_info["history"] = history
-    handle, temporary = tempfile.mkstemp(prefix=".run.", suffix=".json", dir=out)
-    with os.fdopen(handle, "w") as stream:
-        json.dump(run_info, stream, indent=2)
-    os.replace(temporary, out / "run.json")
+    write_text_atomic(out / "run.json", json.dumps(run_info, indent=2))
     if not args.quiet:
         print(summary)
         print(f"Wrote {out} in {wall_time:.0f} s ({len(jobs)} seed run(s), {len(reused)} reused).")

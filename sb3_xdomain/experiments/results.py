@@ -8,11 +8,12 @@ independent draw of the suite, the order and the noise). With a single seed they
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import os
 import pathlib
 import tempfile
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from typing import Any
 
 import numpy as np
@@ -87,21 +88,37 @@ def auc_values(curves: dict[str, np.ndarray], method: str, n_iterations: int = A
 
 
 # ---------------------------------------------------------------------------------------------------- files
-def write_csv_atomic(path: str | pathlib.Path, header: Sequence[str], rows: Iterable[Sequence[Any]]) -> None:
-    """Write a CSV file next to its destination, then move it into place (never a half-written file)."""
+@contextlib.contextmanager
+def atomic_path(path: str | pathlib.Path) -> Iterator[pathlib.Path]:
+    """
+    A temporary file beside ``path`` to write to; moved onto ``path`` (``os.replace``) when the block ends
+    normally, removed when it raises — so ``path`` is never half written (an interrupted run leaves the old file).
+    """
     path = pathlib.Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    handle, temporary = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
+    os.close(handle)
     try:
-        with os.fdopen(handle, "w", newline="") as stream:
-            writer = csv.writer(stream)
-            writer.writerow(header)
-            for row in rows:
-                writer.writerow([_format(value) for value in row])
+        yield pathlib.Path(temporary)
         os.replace(temporary, path)
     finally:
         if os.path.exists(temporary):
             os.remove(temporary)
+
+
+def write_text_atomic(path: str | pathlib.Path, text: str) -> None:
+    """Write ``text`` to ``path`` through :func:`atomic_path`."""
+    with atomic_path(path) as temporary:
+        temporary.write_text(text)
+
+
+def write_csv_atomic(path: str | pathlib.Path, header: Sequence[str], rows: Iterable[Sequence[Any]]) -> None:
+    """Write a CSV file through :func:`atomic_path` (never a half-written file)."""
+    with atomic_path(path) as temporary, open(temporary, "w", newline="") as stream:
+        writer = csv.writer(stream)
+        writer.writerow(header)
+        for row in rows:
+            writer.writerow([_format(value) for value in row])
 
 
 def _format(value: Any) -> Any:

@@ -48,10 +48,8 @@ import copy
 import json
 import math
 import multiprocessing
-import os
 import pathlib
 import sys
-import tempfile
 from typing import Any
 
 import numpy as np
@@ -65,7 +63,7 @@ from sb3_xdomain.experiments.config import (
     parse_value,
 )
 from sb3_xdomain.experiments.protocol import run_lifelong_seed
-from sb3_xdomain.experiments.results import domain_curves
+from sb3_xdomain.experiments.results import domain_curves, write_text_atomic
 
 DEFAULT_SUITE_SEEDS = (1000, 1001, 1002)
 MU_PAPER = math.exp(-5)
@@ -277,11 +275,8 @@ def main(argv: list[str] | None = None) -> int:
                "eval_iterations": args.eval_iterations, "protocol_changes": protocol_changes, "fixed": fixed,
                "mu": MU_PAPER}
     (out / "best.json").write_text(json.dumps(summary, indent=2))
-    handle, temporary = tempfile.mkstemp(prefix=".reproduce.", suffix=".yml", dir=out)
-    with os.fdopen(handle, "w") as stream:
-        stream.write(f"# Best of {len(study.trials)} trials of study {study_name!r} (objective {best.value:.4f}).\n")
-        yaml.safe_dump(config, stream, sort_keys=False)
-    os.replace(temporary, out / "reproduce.yml")
+    header = f"# Best of {len(study.trials)} trials of study {study_name!r} (objective {best.value:.4f}).\n"
+    write_text_atomic(out / "reproduce.yml", header + yaml.safe_dump(config, sort_keys=False))
     print(json.dumps(summary, indent=2))
     return 0
 
