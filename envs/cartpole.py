@@ -98,6 +98,7 @@ class CartPoleEnv(ControlEnv):
     domain: ClassVar[str] = "CP"
     state_names: ClassVar[tuple[str, ...]] = ("cart_position", "cart_velocity", "pole_angle", "pole_angular_velocity")
     action_names: ClassVar[tuple[str, ...]] = ("force",)
+    stackable: ClassVar[bool] = True  # the physics is elementwise in the parameters (stack_tasks)
 
     def __init__(
         self,
@@ -284,6 +285,7 @@ class DoubleCartPoleEnv(ControlEnv):
         "pole_2_angular_velocity",
     )
     action_names: ClassVar[tuple[str, ...]] = ("force",)
+    stackable: ClassVar[bool] = True  # the physics is elementwise in the parameters (stack_tasks)
 
     def __init__(
         self,

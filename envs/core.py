@@ -220,6 +220,9 @@ class ControlEnv(gym.Env[np.ndarray, np.ndarray]):
     dt: float
     integrator: str
     substeps: int = 1
+    #: Whether :func:`stack_tasks` may step several tasks of the class together: the physics must be elementwise in
+    #: the physical parameters (see :meth:`_stack_parameters`). Off unless a domain declares it.
+    stackable: ClassVar[bool] = False
     #: Rows a simulator from :func:`stack_tasks` steps (``None``: any number).
     _row_count: int | None = None
     state_cost_weight: float
@@ -481,6 +484,7 @@ class LinearControlEnv(ControlEnv):
     """
 
     integrators: ClassVar[tuple[str, ...]] = ("exact", "rk4", "euler")
+    stackable: ClassVar[bool] = True
 
     def continuous_matrices(self) -> tuple[np.ndarray, np.ndarray]:
         """The continuous-time ``(A, B)`` of the domain."""
@@ -497,6 +501,8 @@ class LinearControlEnv(ControlEnv):
     def _stack_parameters(self, systems: Sequence[ControlEnv], rows: Sequence[int]) -> None:
         # Per-row columns of A_d and B_d: the union of the systems' nonzero columns, in affine_rows' order, so
         # each row's sum has the same terms in the same order as its own system's (plus exact zeros).
+        if type(self)._advance is not LinearControlEnv._advance:
+            raise ValueError(f"{type(self).__name__} overrides _advance: stack_tasks cannot tell how to stack it")
         matrices = [(system._a_d, system._b_d) for system in systems]  # type: ignore[attr-defined]
         used = sorted({(source, j) for a_d, b_d in matrices for source, j, _ in matrix_columns(a_d, b_d)})
         self._columns = [
@@ -535,6 +541,11 @@ def stack_tasks(systems: Sequence[ControlEnv], rows: Sequence[int]) -> ControlEn
     if not systems or len(systems) != len(rows) or any(int(r) < 1 for r in rows):
         raise ValueError(f"stack_tasks needs one row count >= 1 per system, got {len(systems)} systems and {rows!r}")
     first = systems[0]
+    if not getattr(first, "stackable", False):
+        raise ValueError(
+            f"stack_tasks: {type(first).__name__} does not declare `stackable = True` (its physics must be "
+            "elementwise in its physical parameters for rows of different tasks to share one simulator)"
+        )
     for system in systems[1:]:
         if type(system) is not type(first):
             raise ValueError(

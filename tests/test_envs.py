@@ -210,6 +210,19 @@ def test_stack_tasks_refuses_what_it_cannot_stack():
     with pytest.raises(ValueError, match="row count"):
         stack_tasks([CartPoleEnv()], [0])
 
+    class OwnPhysics(CartPoleEnv):
+        stackable = False  # e.g. a user's domain that builds matrices from its parameters
+
+    with pytest.raises(ValueError, match="does not declare `stackable = True`"):
+        stack_tasks([OwnPhysics(), OwnPhysics()], [2, 2])
+
+    class OwnAdvance(SimpleMassEnv):
+        def _advance(self, state, action):
+            return state
+
+    with pytest.raises(ValueError, match="overrides _advance"):
+        stack_tasks([OwnAdvance(), OwnAdvance()], [2, 2])
+
 
 def test_sin_cos_matches_numpy():
     angle = np.concatenate([np.linspace(-40.0, 40.0, 400_001), [np.pi, -np.pi, 0.0, np.pi / 2, 1e-300, -1e-12]])
