@@ -217,3 +217,17 @@ def test_curves_benchmark_runs_and_agrees():
     rows = curves_benchmark.run(iterations=1, n_trajectories=4)
     assert [row[0] for row in rows] == list(curves_benchmark.DOMAINS)
     assert all(seconds > 0 for row in rows for seconds in row[1:])
+
+
+def test_atomic_path_keeps_the_old_file_when_writing_fails(tmp_path):
+    from sb3_xdomain.experiments.results import atomic_path, write_text_atomic
+
+    target = tmp_path / "run.json"
+    write_text_atomic(target, "old")
+    with pytest.raises(RuntimeError, match="interrupted"), atomic_path(target) as temporary:
+        temporary.write_text("half")
+        raise RuntimeError("interrupted")
+    assert target.read_text() == "old"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.json"]  # no temporary file left behind
+    write_text_atomic(target, "new")
+    assert target.read_text() == "new"
