@@ -1,12 +1,14 @@
 """
 The hyperparameter search behind ``hyperparams/reproduce.yml`` (Optuna, TPE sampler), in three stages:
 
-    python -m sb3_xdomain.experiments.tune --stage base --trials 30 --jobs 2 \\
+    python -m sb3_xdomain.experiments.tune --stage base --trials 16 --jobs 2 --fix sigma=1.0 \\
         --storage /tmp/tune/study.log --out /tmp/tune/base
     python -m sb3_xdomain.experiments.tune --stage cross --trials 40 --jobs 2 \\
         --storage /tmp/tune/study.log --out /tmp/tune/cross --base /tmp/tune/base/reproduce.yml
     python -m sb3_xdomain.experiments.tune --stage pgella --trials 30 --jobs 2 \\
         --storage /tmp/tune/study.log --out /tmp/tune/pgella --base /tmp/tune/cross/reproduce.yml
+
+(the commands behind the packaged file: ``sigma`` was held at 1, see ``hyperparams/reproduce.yml`` for why).
 
 Each stage starts from ``--base`` (default: the packaged ``reproduce.yml``), changes only its own keys and writes
 the best configuration to ``OUT/reproduce.yml`` (with ``trials.csv`` and ``best.json``).
