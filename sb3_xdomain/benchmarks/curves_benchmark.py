@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-DOMAINS = ("SM", "DM", "CP", "DCP", "Bike", "HC")
+from sb3_xdomain.envs import DOMAINS
 
 
 def run(iterations: int = 10, seed: int = 0, n_trajectories: int = 100) -> list[tuple[str, float, float, float]]:

@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from sb3_xdomain.envs import DOMAINS
 from sb3_xdomain.experiments import reproduce
 from sb3_xdomain.experiments.results import (
     AUC_ITERATIONS,
@@ -43,7 +44,6 @@ from sb3_xdomain.experiments.results import (
 )
 
 CROSS = "CrossDomainPGELLA"
-DOMAINS = ("SM", "DM", "CP", "DCP", "Bike", "HC")
 E3, E7 = "0.049787068367863944", "0.0009118819655545162"  # e^-3, e^-7 around the paper's mu = e^-5
 
 #: name -> (figure, what is changed, extra ``reproduce`` arguments).
