@@ -18,9 +18,9 @@ xdomain/PaperSuite-v0:
   n_components: 2
   latent_dim: 4
   update_rule: 'exact'
-  base_learner: 'enac'
-  hessian_weighting: 'cost'
-  rollout_from: 'alpha'
+  base_learner: 'ars'
+  hessian_weighting: 'fisher'
+  rollout_from: 'theta'
   # The knowledge-base update (L, Psi_g) and the Lasso re-encoding of s_t after every round.
   callback:
     - sb3_xdomain.BasisUpdateCallback: {every: 1}
@@ -41,9 +41,9 @@ xdomain/SimpleMassSuite-v0:
   n_components: 2
   latent_dim: 4
   update_rule: 'exact'
-  base_learner: 'enac'
-  hessian_weighting: 'cost'
-  rollout_from: 'alpha'
+  base_learner: 'ars'
+  hessian_weighting: 'fisher'
+  rollout_from: 'theta'
   # The knowledge-base update (L, Psi_g) and the Lasso re-encoding of s_t after every round.
   callback:
     - sb3_xdomain.BasisUpdateCallback: {every: 1}
@@ -62,9 +62,9 @@ xdomain/DoubleMassSuite-v0:
   n_components: 2
   latent_dim: 4
   update_rule: 'exact'
-  base_learner: 'enac'
-  hessian_weighting: 'cost'
-  rollout_from: 'alpha'
+  base_learner: 'ars'
+  hessian_weighting: 'fisher'
+  rollout_from: 'theta'
   # The knowledge-base update (L, Psi_g) and the Lasso re-encoding of s_t after every round.
   callback:
     - sb3_xdomain.BasisUpdateCallback: {every: 1}
@@ -83,9 +83,9 @@ xdomain/CartPoleSuite-v0:
   n_components: 2
   latent_dim: 4
   update_rule: 'exact'
-  base_learner: 'enac'
-  hessian_weighting: 'cost'
-  rollout_from: 'alpha'
+  base_learner: 'ars'
+  hessian_weighting: 'fisher'
+  rollout_from: 'theta'
   # The knowledge-base update (L, Psi_g) and the Lasso re-encoding of s_t after every round.
   callback:
     - sb3_xdomain.BasisUpdateCallback: {every: 1}
@@ -104,9 +104,9 @@ xdomain/DoubleCartPoleSuite-v0:
   n_components: 2
   latent_dim: 4
   update_rule: 'exact'
-  base_learner: 'enac'
-  hessian_weighting: 'cost'
-  rollout_from: 'alpha'
+  base_learner: 'ars'
+  hessian_weighting: 'fisher'
+  rollout_from: 'theta'
   # The knowledge-base update (L, Psi_g) and the Lasso re-encoding of s_t after every round.
   callback:
     - sb3_xdomain.BasisUpdateCallback: {every: 1}
@@ -125,9 +125,9 @@ xdomain/BicycleSuite-v0:
   n_components: 2
   latent_dim: 4
   update_rule: 'exact'
-  base_learner: 'enac'
-  hessian_weighting: 'cost'
-  rollout_from: 'alpha'
+  base_learner: 'ars'
+  hessian_weighting: 'fisher'
+  rollout_from: 'theta'
   # The knowledge-base update (L, Psi_g) and the Lasso re-encoding of s_t after every round.
   callback:
     - sb3_xdomain.BasisUpdateCallback: {every: 1}
@@ -146,9 +146,9 @@ xdomain/HelicopterSuite-v0:
   n_components: 2
   latent_dim: 4
   update_rule: 'exact'
-  base_learner: 'enac'
-  hessian_weighting: 'cost'
-  rollout_from: 'alpha'
+  base_learner: 'ars'
+  hessian_weighting: 'fisher'
+  rollout_from: 'theta'
   # The knowledge-base update (L, Psi_g) and the Lasso re-encoding of s_t after every round.
   callback:
     - sb3_xdomain.BasisUpdateCallback: {every: 1}

@@ -16,7 +16,7 @@ xdomain/PaperSuite-v0:
   n_trajectories: 100
   learning_rate: 0.3
   sigma: 1.0
-  base_learner: 'enac'
+  base_learner: 'ars'
 
 # One domain at a time: 3 tasks of the domain, 30 rounds.
 
@@ -30,7 +30,7 @@ xdomain/SimpleMassSuite-v0:
   n_trajectories: 100
   learning_rate: 0.3
   sigma: 1.0
-  base_learner: 'enac'
+  base_learner: 'ars'
 
 xdomain/DoubleMassSuite-v0:
   n_timesteps: 150000
@@ -42,7 +42,7 @@ xdomain/DoubleMassSuite-v0:
   n_trajectories: 100
   learning_rate: 0.3
   sigma: 1.0
-  base_learner: 'enac'
+  base_learner: 'ars'
 
 xdomain/CartPoleSuite-v0:
   n_timesteps: 150000
@@ -54,7 +54,7 @@ xdomain/CartPoleSuite-v0:
   n_trajectories: 100
   learning_rate: 0.3
   sigma: 1.0
-  base_learner: 'enac'
+  base_learner: 'ars'
 
 xdomain/DoubleCartPoleSuite-v0:
   n_timesteps: 150000
@@ -66,7 +66,7 @@ xdomain/DoubleCartPoleSuite-v0:
   n_trajectories: 100
   learning_rate: 0.3
   sigma: 1.0
-  base_learner: 'enac'
+  base_learner: 'ars'
 
 xdomain/BicycleSuite-v0:
   n_timesteps: 150000
@@ -78,7 +78,7 @@ xdomain/BicycleSuite-v0:
   n_trajectories: 100
   learning_rate: 0.3
   sigma: 1.0
-  base_learner: 'enac'
+  base_learner: 'ars'
 
 xdomain/HelicopterSuite-v0:
   n_timesteps: 150000
@@ -90,4 +90,4 @@ xdomain/HelicopterSuite-v0:
   n_trajectories: 100
   learning_rate: 0.3
   sigma: 1.0
-  base_learner: 'enac'
+  base_learner: 'ars'

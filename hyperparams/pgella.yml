@@ -17,9 +17,9 @@ xdomain/PaperSuite-v0:
   sigma: 1.0
   n_components: 2
   update_rule: 'exact'
-  base_learner: 'enac'
-  hessian_weighting: 'cost'
-  rollout_from: 'alpha'
+  base_learner: 'ars'
+  hessian_weighting: 'fisher'
+  rollout_from: 'theta'
   # The knowledge-base update (L_g) and the Lasso re-encoding of s_t after every round.
   callback:
     - sb3_xdomain.BasisUpdateCallback: {every: 1}
@@ -39,9 +39,9 @@ xdomain/SimpleMassSuite-v0:
   sigma: 1.0
   n_components: 2
   update_rule: 'exact'
-  base_learner: 'enac'
-  hessian_weighting: 'cost'
-  rollout_from: 'alpha'
+  base_learner: 'ars'
+  hessian_weighting: 'fisher'
+  rollout_from: 'theta'
   # The knowledge-base update (L_g) and the Lasso re-encoding of s_t after every round.
   callback:
     - sb3_xdomain.BasisUpdateCallback: {every: 1}
@@ -59,9 +59,9 @@ xdomain/DoubleMassSuite-v0:
   sigma: 1.0
   n_components: 2
   update_rule: 'exact'
-  base_learner: 'enac'
-  hessian_weighting: 'cost'
-  rollout_from: 'alpha'
+  base_learner: 'ars'
+  hessian_weighting: 'fisher'
+  rollout_from: 'theta'
   # The knowledge-base update (L_g) and the Lasso re-encoding of s_t after every round.
   callback:
     - sb3_xdomain.BasisUpdateCallback: {every: 1}
@@ -79,9 +79,9 @@ xdomain/CartPoleSuite-v0:
   sigma: 1.0
   n_components: 2
   update_rule: 'exact'
-  base_learner: 'enac'
-  hessian_weighting: 'cost'
-  rollout_from: 'alpha'
+  base_learner: 'ars'
+  hessian_weighting: 'fisher'
+  rollout_from: 'theta'
   # The knowledge-base update (L_g) and the Lasso re-encoding of s_t after every round.
   callback:
     - sb3_xdomain.BasisUpdateCallback: {every: 1}
@@ -99,9 +99,9 @@ xdomain/DoubleCartPoleSuite-v0:
   sigma: 1.0
   n_components: 2
   update_rule: 'exact'
-  base_learner: 'enac'
-  hessian_weighting: 'cost'
-  rollout_from: 'alpha'
+  base_learner: 'ars'
+  hessian_weighting: 'fisher'
+  rollout_from: 'theta'
   # The knowledge-base update (L_g) and the Lasso re-encoding of s_t after every round.
   callback:
     - sb3_xdomain.BasisUpdateCallback: {every: 1}
@@ -119,9 +119,9 @@ xdomain/BicycleSuite-v0:
   sigma: 1.0
   n_components: 2
   update_rule: 'exact'
-  base_learner: 'enac'
-  hessian_weighting: 'cost'
-  rollout_from: 'alpha'
+  base_learner: 'ars'
+  hessian_weighting: 'fisher'
+  rollout_from: 'theta'
   # The knowledge-base update (L_g) and the Lasso re-encoding of s_t after every round.
   callback:
     - sb3_xdomain.BasisUpdateCallback: {every: 1}
@@ -139,9 +139,9 @@ xdomain/HelicopterSuite-v0:
   sigma: 1.0
   n_components: 2
   update_rule: 'exact'
-  base_learner: 'enac'
-  hessian_weighting: 'cost'
-  rollout_from: 'alpha'
+  base_learner: 'ars'
+  hessian_weighting: 'fisher'
+  rollout_from: 'theta'
   # The knowledge-base update (L_g) and the Lasso re-encoding of s_t after every round.
   callback:
     - sb3_xdomain.BasisUpdateCallback: {every: 1}

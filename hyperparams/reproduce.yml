@@ -13,6 +13,8 @@
 # sigma = 1 is not searched: on the stochastic returns every objective prefers a larger sigma (a larger noise
 # cost that a better controller then removes; two searches with sigma in [0.2, 2] went to the bound 2).
 # mu1 = mu2 = mu3 = e^-5 (0.006738), the paper's values, were not searched.
+# These searches ran with eNAC as the base learner; the knowledge-base settings they chose are kept with ARS,
+# with which the base-learner check on the same held-apart seeds was run.
 protocol:
   n_trajectories: 100     # trajectories per lifelong round and per eNAC iteration (paper: 100)
   horizon: 50             # steps per trajectory (paper: 50)
@@ -22,12 +24,15 @@ protocol:
   eval_iterations: 200    # eNAC iterations of each learning curve (paper: 200)
   novel_domain: HC        # Figure 3: the helicopter, learned after the other five domains
   novel_rounds: 1         # Figure 3: lifelong rounds on each HC task (in turn) before its curves
-common:                   # shared by CrossDomainPGELLA, PGELLA and PG: every curve follows the same eNAC
+common:                   # shared by CrossDomainPGELLA, PGELLA and PG: every curve follows the same base learner
   policy: LinearGaussianPolicy
-  base_learner: enac
-  learning_rate: 0.025668225990466444   # eNAC step eta, alpha = theta + eta F^-1 grad J (searched: 1e-4 .. 0.3, log)
-  normalize_step: false                 # (searched: false, true)
-  sigma: 1.0                            # exploration noise (fixed, see above)
+  # Augmented random search (the constructor's default): of eNAC (the tuned eta = 0.0257 below), the KL-bounded
+  # natural gradient and ARS, it moved theta furthest in 4 rounds on suite seeds 1000-1004, alone and inside the
+  # lifelong algorithm (python -m sb3_xdomain.experiments.learners; docs/base_learners.md). The paper's eNAC:
+  #   --set common.base_learner=enac --set common.learning_rate=0.025668225990466444 --set common.normalize_step=false
+  base_learner: ars
+  learning_rate: 0.3        # ARS's step alpha (chosen on seeds 1000-1004 with noise nu = 0.3, the top half of the directions)
+  sigma: 1.0                # exploration noise; with ARS only the scale of Gamma_t (its rollouts are deterministic)
 CrossDomainPGELLA:
   n_components: 2         # k (searched: 1 .. 8); the authors' demo: 1
   latent_dim: 12          # d (searched: 2 .. 12); the authors' demo: 4

@@ -12,8 +12,16 @@ import pytest
 from sb3_xdomain import PG, make_suite_stream
 from sb3_xdomain.common.evaluation import policy_gradient_curve
 from sb3_xdomain.experiments import reproduce
-from sb3_xdomain.experiments.config import apply_overrides, load_config, make_protocol
-from sb3_xdomain.experiments.protocol import policy_gradient_curves
+from sb3_xdomain.experiments.config import apply_overrides, hyperparams_of, load_config, make_protocol
+from sb3_xdomain.experiments.protocol import (
+    Protocol,
+    curve_seed,
+    learn_tasks_in_turn,
+    policy_gradient_curves,
+    scratch_owner,
+    start_new_tasks_from,
+    theta_star_pretraining,
+)
 from sb3_xdomain.experiments.results import (
     AUC_HEADER,
     CURVES_HEADER,
@@ -22,6 +30,11 @@ from sb3_xdomain.experiments.results import (
     t_interval,
 )
 
+#: The authors' protocol at a tiny size: 2 domains, 1 task each, 4 θ* iterations, 2 evaluation iterations.
+AUTHORS_SIZES = {"max_rounds": 6, "eval_iterations": 2, "n_trajectories": 8, "domains": ["SM", "CP"],
+                 "tasks_per_domain": 1, "theta_star_iterations": 4}
+AUTHORS = ["--protocol", "authors", "--theta-star-iterations", "4", "--rounds-cap", "6", "--eval-iterations", "2",
+           "--n-trajectories", "8", "--domains", "SM", "CP", "--tasks-per-domain", "1", "--quiet", "--no-plots"]
 SHORT = ["--rounds-cap", "12", "--eval-iterations", "3", "--n-trajectories", "10", "--domains", "SM", "CP", "HC",
          "--tasks-per-domain", "2", "--quiet"]
 
@@ -144,6 +157,94 @@ def test_reproduce_in_parallel(tmp_path):
     header, rows = read_csv(out / "curves.csv")
     assert tuple(header) == CURVES_HEADER and {r["figure"] for r in rows} == {"3"}
     assert not (out / "jumpstart.csv").exists()
+
+
+def test_protocol_names_keep_the_paper_fingerprint():
+    # the paper protocol's dict (the cache fingerprint) is what it was before protocols existed
+    assert "name" not in Protocol().as_dict() and "theta_star_iterations" not in Protocol().as_dict()
+    assert Protocol(name="authors").as_dict()["name"] == "authors"
+    with pytest.raises(ValueError, match="Unknown protocol"):
+        Protocol(name="nope")
+    assert reproduce.seed_path(pathlib.Path("o"), 2, 3).name == "fig2_3.npz"
+    assert reproduce.seed_path(pathlib.Path("o"), 2, 3, "authors").name == "fig2-authors_3.npz"
+
+
+def test_start_new_tasks_from():
+    stream = make_suite_stream(suite_seed=0, tasks_per_domain=1, domains=("SM",))
+    model = PG("LinearGaussianPolicy", stream, n_trajectories=4, seed=0)
+    other = PG("LinearGaussianPolicy", stream, n_trajectories=4, seed=0)
+    task = stream.task("SM-0")
+    start = np.full(model._policy_shape(task), 0.3)
+    start_new_tasks_from(model, {"SM-0": start})
+    np.testing.assert_array_equal(model.exploration_weights(task), start)
+    np.testing.assert_array_equal(other.exploration_weights(task), 0.0)  # only the instance is changed
+    assert learn_tasks_in_turn(model, [task], 1) == 1
+    # the first round stepped from the start: later rounds follow the model's own rule (PG: its α_t)
+    np.testing.assert_array_equal(model.exploration_weights(task), model.knowledge.alpha("SM-0"))
+    assert not np.allclose(model.knowledge.alpha("SM-0"), start)
+
+
+def test_reproduce_authors_protocol(tmp_path):
+    out = tmp_path / "out"
+    assert reproduce.main(["--figure", "2", "--seeds", "1", "--jobs", "1", "--out", str(out), *AUTHORS]) == 0
+    header, rows = read_csv(out / "jumpstart.csv")
+    assert tuple(header) == JUMPSTART_HEADER
+    controls = ("CrossDomainPGELLA", "PGELLA", "PG-lifelong", "ThetaStar")
+    assert {(r["domain"], r["method"]) for r in rows} == {(d, m) for d in ("SM", "CP") for m in controls}
+    info = json.loads((out / "run.json").read_text())
+    assert info["protocol"]["name"] == "authors" and info["protocol"]["theta_star_iterations"] == 4
+    assert info["protocol"]["theta_star_start"] == "zeros"
+    assert info["seeds_computed"] == ["fig2-authors_0"] and info["pg_lifelong"]
+    assert sorted(p.name for p in (out / "seeds").iterdir()) == ["fig2-authors_0.npz"]
+    assert "authors protocol" in (out / "summary.md").read_text()
+    result = reproduce.load_seed(reproduce.seed_path(out, 2, 0, "authors"))
+    assert result is not None and result.methods == [*controls, "PG"]
+
+    # The same owner (tasks, samplers, base learner, σ) as the run's, and the same θ* pre-training.
+    config = load_config()
+    protocol = make_protocol(config, name="authors", **AUTHORS_SIZES)
+    owner = scratch_owner(0, hyperparams_of(config), protocol)
+    assert owner.task_stream is not None
+    tasks = list(owner.task_stream.tasks)
+    theta_star, pretraining = theta_star_pretraining(owner, tasks, protocol, 0)
+    sigma = owner.policy.current_sigma
+    for j, task in enumerate(tasks):
+        stored = np.asarray(result.extras["theta_star"][task.name])
+        np.testing.assert_array_equal(stored, theta_star[task.name])
+        np.testing.assert_array_equal(result.extras["theta_star_curves"][task.name], pretraining[j])
+        assert np.any(stored != 0)  # the pre-training moved away from zeros
+        # ThetaStar's curve starts where the pre-training ended (its last weights), on the task's curve seed
+        expected = policy_gradient_curves(owner._sampler(task), owner.base_learner, [stored], sigma, 2, 8,
+                                          curve_seed(0, j))
+        np.testing.assert_array_equal(result.curves[controls.index("ThetaStar"), j], expected[0])
+        # standard PG starts from U[0, 1) in every entry (σ drawn with it, in [0, 1) per action)
+        pg_start = np.asarray(result.extras["pg_start"][task.name])
+        assert pg_start.shape == owner._policy_shape(task) and np.all((pg_start >= 0) & (pg_start < 1))
+        drawn = np.asarray(result.extras["pg_sigma_drawn"][task.name])
+        assert drawn.shape == (task.action_dim,) and np.all((drawn >= 0) & (drawn < 1))
+        expected = policy_gradient_curves(owner._sampler(task), owner.base_learner, [pg_start], sigma, 2, 8,
+                                          curve_seed(0, j))
+        np.testing.assert_array_equal(result.curves[-1, j], expected[0])
+
+    # θ* may start from the authors' U[0, 1) instead (a draw apart from standard PG's): 0 iterations keep the draw
+    uniform = make_protocol(config, name="authors", **{**AUTHORS_SIZES, "theta_star_iterations": 0},
+                            theta_star_start="uniform")
+    uniform_star, curves = theta_star_pretraining(owner, tasks, uniform, 0)
+    assert curves.shape == (len(tasks), 1)
+    for task in tasks:
+        start = uniform_star[task.name]
+        assert np.all((start >= 0) & (start < 1)) and not np.allclose(start, result.extras["pg_start"][task.name])
+
+    # The paper protocol in the same folder neither reuses nor overwrites the authors' seeds.
+    paper = [a for a in AUTHORS if a not in ("--protocol", "authors", "--theta-star-iterations", "4")]
+    assert reproduce.main(["--figure", "2", "--seeds", "1", "--out", str(out), *paper]) == 0
+    assert json.loads((out / "run.json").read_text())["seeds_computed"] == ["fig2_0"]
+    assert sorted(p.name for p in (out / "seeds").iterdir()) == ["fig2-authors_0.npz", "fig2_0.npz"]
+    _, rows = read_csv(out / "jumpstart.csv")
+    assert {r["method"] for r in rows} == {"CrossDomainPGELLA", "PGELLA"}
+    with pytest.raises(SystemExit, match="only the paper's protocol"):
+        reproduce.main(["--figure", "3", "--seeds", "1", "--out", str(out), *AUTHORS])
+    assert reproduce.select_figures("all", protocol) == [2]
 
 
 @pytest.mark.parametrize("stage", ["base", "cross"])

@@ -118,7 +118,7 @@ def test_statistics_give_the_gradients_of_explicit_sums_after_revisit_and_reenco
 
 
 def test_systems_equal_the_kronecker_formulas_summed_over_tasks():
-    """DESIGN §2's systems written literally with np.kron and a sum over tasks (column-major vec)."""
+    """docs/design.md §2's systems written literally with np.kron and a sum over tasks (column-major vec)."""
     kb = filled_kb(seed=5)
     d, k = kb.L_.shape
     M_L = kb.mu3 * np.eye(d * k)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import io
 import os
 import pathlib
@@ -9,6 +10,7 @@ import tempfile
 import time
 import warnings
 import zipfile
+from collections import deque
 from collections.abc import Iterable
 from typing import Any, ClassVar, TypeVar
 
@@ -28,12 +30,21 @@ from sb3_xdomain.cdpgella.policies import LinearGaussianPolicy, TaskPolicy, Unkn
 from sb3_xdomain.common.base_learners import ENAC, BaseLearner, Reinforce
 from sb3_xdomain.common.callbacks import BasisUpdateCallback, ReencodeCallback, RoundProgressBarCallback
 from sb3_xdomain.common.knowledge import LifelongKnowledge
+from sb3_xdomain.common.natural_gradient import TrustRegionNAC, sampling_sigma
+from sb3_xdomain.common.random_search import ARS
 from sb3_xdomain.common.sampling import TrajectorySampler, make_sampler
 from sb3_xdomain.common.task_stream import MultiDomainTaskStream, Task
 
 SelfCrossDomainPGELLA = TypeVar("SelfCrossDomainPGELLA", bound="CrossDomainPGELLA")
 
-BASE_LEARNERS: dict[str, type[BaseLearner]] = {"enac": ENAC, "reinforce": Reinforce}
+BASE_LEARNERS: dict[str, type[BaseLearner]] = {
+    "enac": ENAC,
+    "reinforce": Reinforce,
+    "trnac": TrustRegionNAC,
+    "ars": ARS,
+}
+#: Where a task met for the first time starts exploring: θ = 0 (standard PG, the paper) or its group's prior.
+NEW_TASK_STARTS = ("zero", "prior")
 # Marks a zip written by this package, so that `load` can tell a foreign file apart (bump on format changes).
 SAVE_FORMAT_VERSION = 1
 
@@ -70,7 +81,8 @@ class CrossDomainPGELLA(BaseAlgorithm):
     :param policy: The policy model to use (``"LinearGaussianPolicy"``).
     :param env: The task stream: a :class:`~sb3_xdomain.MultiDomainTaskStream`, an env id registered as one (e.g.
         ``"xdomain/PaperSuite-v0"``), a VecEnv holding one, or a single-task env (wrapped in a one-task stream).
-    :param learning_rate: Step size η of the base learner, α_t = θ + η F⁻¹∇J (float or schedule).
+    :param learning_rate: Step size of the base learner (float or schedule): ARS's α (the default learner) or
+        eNAC's η in α_t = θ + η F⁻¹∇J.
     :param n_trajectories: Trajectories N sampled per round (paper: 100).
     :param horizon: Trajectory length M (default: each task's ``max_episode_steps``; paper: 50).
     :param sigma: Standard deviation σ of the Gaussian exploration (float or schedule).
@@ -88,16 +100,32 @@ class CrossDomainPGELLA(BaseAlgorithm):
         the exact minimiser sends every direction the data do not constrain to zero and collapses the basis.
     :param psi_init: How a new group's projection Ψ_g starts (see :class:`~sb3_xdomain.common.knowledge_base.
         KnowledgeBase`); ``None`` keeps the knowledge base's default.
-    :param base_learner: ``"enac"`` (episodic Natural Actor-Critic, the paper's) or ``"reinforce"``.
+    :param base_learner: ``"enac"`` (episodic Natural Actor-Critic, the paper's), ``"reinforce"``, ``"trnac"``
+        (natural gradient with a KL trust region and a learned per-task σ, :class:`~sb3_xdomain.common.
+        natural_gradient.TrustRegionNAC`) or ``"ars"`` (augmented random search, :class:`~sb3_xdomain.common.
+        random_search.ARS`); see ``docs/base_learners.md``. The default, ARS, moved θ furthest per round of every
+        learner measured on held-apart suite seeds (1000–1004), alone and inside the lifelong algorithm.
+    :param base_learner_kwargs: Extra constructor arguments of the base learner (e.g. ``dict(max_kl=0.1)`` for
+        ``"trnac"``), on top of (and overriding) the ones derived from ``learning_rate``, ``gamma``,
+        ``hessian_weighting``, ``hessian_ridge`` and ``normalize_step``.
     :param gamma: Discount factor of the base learner's returns.
-    :param hessian_weighting: The trajectory weight w(τ) of Γ_t (DESIGN §1): ``"cost"``, ``"fisher"`` or
+    :param hessian_weighting: The trajectory weight w(τ) of Γ_t (docs/design.md §1): ``"fisher"`` (w = 1, the
+        default: reward-free, so no domain outweighs another by its cost scale), ``"cost"`` (the authors' code) or
         ``"shifted"``.
     :param hessian_ridge: Ridge added to Γ_t so it is positive definite; ``None`` keeps the base learner's default.
-    :param normalize_step: Whether the base learner's step is η·g/||g|| instead of η·g. The default (normalised,
-        η = 0.3) learns on all six domains of the suite; the unnormalised step needs η tuned per domain (with η = 0.1
-        it diverges on the helicopter and the bicycle, whose gradients are orders of magnitude larger).
-    :param rollout_from: Exploration parameters of a revisited task: ``"alpha"`` (its previous α_t: the base
-        learner runs on, as in PG-ELLA) or ``"theta"`` (the transferred θ_t = Ψ_g L s_t).
+    :param normalize_step: Whether a gradient learner's step (eNAC, REINFORCE) is η·g/||g|| instead of η·g (the
+        unnormalised step needs η tuned per domain: with η = 0.1 eNAC diverges on the helicopter and the bicycle,
+        whose gradients are orders of magnitude larger). ARS divides its step by the returns' spread already.
+    :param rollout_from: Exploration parameters of a revisited task: ``"theta"`` (the transferred θ_t = Ψ_g L s_t,
+        the default: transfer acts during training) or ``"alpha"`` (its previous α_t: the base learner runs on, as in
+        PG-ELLA).
+    :param new_task_start: Where a task met for the first time starts: ``"zero"`` (θ = 0, standard PG and the
+        paper) or ``"prior"``: its group's prior Ψ_g L s̄_g, the mean θ_t of the group's tasks learned so far
+        (PG-ELLA: L_g s̄_g; PG: the mean α_t), with codes encoded towards s̄_g instead of 0 (``docs/prior.md``). A
+        task of a new group starts from θ = 0 either way. It also decides what an unlearned task of the stream
+        acts with on the padded view (``predict``, ``evaluate_policy``).
+    :param initial_weights: Start weights Θ (n_a × n_x) of named tasks, used instead of ``new_task_start`` for
+        their first round (e.g. pre-trained policies, as the authors' protocol starts every task from θ*).
     :param update_every: Rounds between two updates of L and Ψ_g (the default :class:`BasisUpdateCallback`).
     :param reencode_every: Rounds between two Lasso re-encodings (the default :class:`ReencodeCallback`).
     :param knowledge_sharing: ``"cross_domain"`` (this class), ``"per_domain"`` (PG-ELLA) or ``"none"`` (PG).
@@ -133,12 +161,15 @@ class CrossDomainPGELLA(BaseAlgorithm):
         n_gradient_steps: int | None = None,
         damping: float | None = None,
         psi_init: str | None = None,
-        base_learner: str = "enac",
+        base_learner: str = "ars",
+        base_learner_kwargs: dict[str, Any] | None = None,
         gamma: float | None = None,
-        hessian_weighting: str = "cost",
+        hessian_weighting: str = "fisher",
         hessian_ridge: float | None = None,
         normalize_step: bool = True,
-        rollout_from: str = "alpha",
+        rollout_from: str = "theta",
+        new_task_start: str = "zero",
+        initial_weights: dict[str, Any] | None = None,
         update_every: int = 1,
         reencode_every: int = 1,
         knowledge_sharing: str | None = None,
@@ -172,6 +203,8 @@ class CrossDomainPGELLA(BaseAlgorithm):
             raise ValueError(f"base_learner must be one of {sorted(BASE_LEARNERS)}, not {base_learner!r}.")
         if rollout_from not in ("alpha", "theta"):
             raise ValueError(f"rollout_from must be 'alpha' or 'theta', not {rollout_from!r}.")
+        if new_task_start not in NEW_TASK_STARTS:
+            raise ValueError(f"new_task_start must be one of {NEW_TASK_STARTS}, not {new_task_start!r}.")
         if update_rule not in ("exact", "gradient"):
             raise ValueError(f"update_rule must be 'exact' or 'gradient', not {update_rule!r}.")
         if int(n_trajectories) < 2:
@@ -189,11 +222,14 @@ class CrossDomainPGELLA(BaseAlgorithm):
         self.damping = damping
         self.psi_init = psi_init
         self.base_learner_name = base_learner
+        self.base_learner_kwargs = dict(base_learner_kwargs or {})
         self.gamma = gamma
         self.hessian_weighting = hessian_weighting
         self.hessian_ridge = hessian_ridge
         self.normalize_step = normalize_step
         self.rollout_from = rollout_from
+        self.new_task_start = new_task_start
+        self.initial_weights = {name: np.array(w, dtype=np.float64) for name, w in (initial_weights or {}).items()}
         self.update_every = int(update_every)
         self.reencode_every = int(reencode_every)
         self.knowledge_sharing = knowledge_sharing or self.default_knowledge_sharing
@@ -204,6 +240,7 @@ class CrossDomainPGELLA(BaseAlgorithm):
         self._pending_reencode: list[str] = []
         self._stream_state: dict[str, Any] | None = None
         self._last_round: dict[str, Any] = {}
+        self._quiet_rounds = False
         self._save_format_version = SAVE_FORMAT_VERSION
         if _init_setup_model:
             self._setup_model()
@@ -222,6 +259,9 @@ class CrossDomainPGELLA(BaseAlgorithm):
             "n_gradient_steps": self.n_gradient_steps,
             "damping": self.damping,
             "psi_init": self.psi_init,
+            # A prior start goes with a prior-centred encoding: the first α_t is one step from the prior, and
+            # the Lasso should describe it as the group's typical task plus deviations (docs/prior.md).
+            "code_prior": "group_mean" if self.new_task_start == "prior" else None,
         }
         return {key: value for key, value in kwargs.items() if value is not None}
 
@@ -233,7 +273,9 @@ class CrossDomainPGELLA(BaseAlgorithm):
             "hessian_ridge": self.hessian_ridge,
             "normalize_step": self.normalize_step,
         }
-        return {key: value for key, value in kwargs.items() if value is not None}
+        kwargs = {key: value for key, value in kwargs.items() if value is not None}
+        # Models saved before base_learner_kwargs existed do not have the attribute.
+        return {**kwargs, **getattr(self, "base_learner_kwargs", {})}
 
     def _setup_model(self) -> None:
         self._setup_lr_schedule()
@@ -270,7 +312,8 @@ class CrossDomainPGELLA(BaseAlgorithm):
             warnings.warn(f"The stream's saved position was not restored: {error}", stacklevel=3)
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "task_stream", "_samplers", "base_learner", "sigma_schedule"]
+        return [*super()._excluded_save_params(), "task_stream", "_samplers", "base_learner", "sigma_schedule",
+                "_quiet_rounds"]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         # The knowledge (L, every Ψ_g, s_t, α_t, Γ_t, the statistics) is stored as state dicts of tensors, so that
@@ -329,12 +372,12 @@ class CrossDomainPGELLA(BaseAlgorithm):
         if start_unlearned and self.task_stream is not None and self._in_stream(key):
             task = self.task_stream.task(key)
             if task.name not in self._task_info:
-                # A task of the stream not met yet acts with the policy it would start from (θ = 0): SB3's
-                # evaluate_policy, EvalCallback and rl-zoo3's enjoy play every task of the stream's Gymnasium view.
+                # A task of the stream not met yet acts with the policy it would start from (θ = 0, or its group's
+                # prior): SB3's evaluate_policy, EvalCallback and rl-zoo3's enjoy play every task of the stream.
                 return TaskPolicy(
                     name=task.name,
                     index=task.index,
-                    weights=np.zeros(self._policy_shape(task)),
+                    weights=self.start_weights(task),
                     observation_dim=task.observation_dim,
                     action_low=np.asarray(task.action_space.low, dtype=np.float64),
                     action_high=np.asarray(task.action_space.high, dtype=np.float64),
@@ -394,13 +437,34 @@ class CrossDomainPGELLA(BaseAlgorithm):
     def _policy_shape(self, task: Task) -> tuple[int, int]:
         return task.action_dim, task.observation_dim + int(self.policy.use_bias)
 
+    def start_weights(self, task: Task) -> np.ndarray:
+        """
+        The weights a task not learned yet starts from: zeros (the default initial policy of standard PG), or with
+        ``new_task_start="prior"`` its group's prior (the mean θ_t of the group's tasks, through the basis) once
+        the group has a task.
+        """
+        shape = self._policy_shape(task)
+        given = self.initial_weights.get(task.name)
+        if given is not None:
+            if given.shape != shape:
+                raise ValueError(
+                    f"initial_weights[{task.name!r}] has shape {given.shape}; the task's policy has shape {shape} "
+                    "(n_actions, n_features)."
+                )
+            return given.copy()
+        if self.new_task_start == "prior":
+            prior = self.knowledge.prior_theta(task.group)
+            if prior is not None and prior.shape == shape:
+                return prior
+        return np.zeros(shape)
+
     def exploration_weights(self, task: Task) -> np.ndarray:
         """
-        The weights the round's trajectories are sampled with: zeros for a new task (the default initial policy of
-        standard PG), then the task's previous α_t (``rollout_from="alpha"``) or its transferred θ_t.
+        The weights the round's trajectories are sampled with: :meth:`start_weights` for a new task, then the
+        task's previous α_t (``rollout_from="alpha"``) or its transferred θ_t.
         """
         if not self.knowledge.has_task(task.name):
-            return np.zeros(self._policy_shape(task))
+            return self.start_weights(task)
         if self.rollout_from == "theta":
             return self.knowledge.theta(task.name)
         return self.knowledge.alpha(task.name)
@@ -417,10 +481,18 @@ class CrossDomainPGELLA(BaseAlgorithm):
         self.policy.current_sigma = sigma
         shape = self._policy_shape(task)
         weights = self.exploration_weights(task)
-        trajectories = self._sampler(task).sample(weights, sigma, self.n_trajectories, self._rng)
+        # A learner that learns σ (TrustRegionNAC) left the task's own σ in its info; a new task starts from `sigma`.
+        task_sigma = self._task_info.get(task.name, {}).get("sigma")
+        sample_sigma = sigma if task_sigma is None else sampling_sigma(task_sigma)
+        self.base_learner.sigma_reference = sigma
+        # The learner chooses its rollouts (ARS: perturbed deterministic policies); Γ_t uses `sample_sigma`.
+        trajectories = self.base_learner.sample(self._sampler(task), weights, sample_sigma, self.n_trajectories,
+                                                self._rng)
         self.base_learner.learning_rate = float(self.lr_schedule(progress))
-        result = self.base_learner.step(weights, sigma, trajectories)
+        result = self.base_learner.step(weights, sample_sigma, trajectories)
         self._register_task(task)
+        if result.sigma is not None:
+            self._task_info[task.name]["sigma"] = [float(value) for value in result.sigma]
         new_task = not self.knowledge.has_task(task.name)
         self.knowledge.observe(task.name, task.group, shape, result)
         if task.group not in self._pending_basis_groups:
@@ -453,7 +525,7 @@ class CrossDomainPGELLA(BaseAlgorithm):
             return {}
         diagnostics.update(self.knowledge.diagnostics())
         for key, value in diagnostics.items():
-            self.logger.record(f"train/{key}", value)
+            self._record(f"train/{key}", value)
         return diagnostics
 
     def reencode_pending_tasks(self) -> int:
@@ -463,10 +535,62 @@ class CrossDomainPGELLA(BaseAlgorithm):
             revived += self.knowledge.revive_dead_columns(group)
         for name in self._pending_reencode:
             self.knowledge.reencode(name)
-        self.logger.record("train/revived_columns", revived)
+        self._record("train/revived_columns", revived)
         count = len(self._pending_reencode)
         self._pending_reencode = []
         return count
+
+    def _record(self, key: str, value: float) -> None:
+        # The knowledge-base diagnostics are logged from within learn(); adapt() runs the same code quietly, also
+        # on a model that never learned (and so has no logger).
+        if not self._quiet_rounds and getattr(self, "_logger", None) is not None:
+            self.logger.record(key, value)
+
+    # ------------------------------------------------------------------ what-if rounds
+    _SNAPSHOT_ATTRIBUTES = ("knowledge", "_task_info", "_pending_basis_groups", "_pending_reencode",
+                            "ep_info_buffer", "num_timesteps", "_rng", "n_trajectories", "_last_round")
+
+    def adapt(
+        self, task: Task, n_trajectories: int | None = None, rng: np.random.Generator | int | None = None
+    ) -> np.ndarray:
+        """
+        The policy Θ_t (n_a × n_x) the model would act with on ``task`` after one more lifelong round on it, of
+        ``n_trajectories`` trajectories: sampling from the task's exploration weights, the base-learner step,
+        the L/Ψ update and the re-encoding — the code of :meth:`learn` — without changing the model. A task need
+        not be in the model's stream (a held-out task of a known domain, say).
+
+        :param task: The task (a :class:`~sb3_xdomain.common.task_stream.Task` of any stream).
+        :param n_trajectories: Trajectories of the round (default: the model's); 0: no round, the policy the model
+            acts with now (θ_t of a learned task, :meth:`start_weights` of a new one).
+        :param rng: Generator or seed of the round's start states and noise (default: a fresh one seeded 0).
+        :return: Θ_t after the round.
+        """
+        n = self.n_trajectories if n_trajectories is None else n_trajectories
+        if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 0 or n == 1:
+            raise ValueError(f"n_trajectories must be 0 or an integer >= 2, not {n_trajectories!r}.")
+        if n == 0:
+            if self.knowledge.has_task(task.name):
+                return self.knowledge.theta(task.name).copy()
+            return self.start_weights(task)
+        saved = {name: copy.deepcopy(getattr(self, name)) for name in self._SNAPSHOT_ATTRIBUTES}
+        saved_sigma = self.policy.current_sigma
+        try:
+            self._quiet_rounds = True
+            self._rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng or 0)
+            self.n_trajectories = int(n)
+            if self.ep_info_buffer is None:
+                self.ep_info_buffer = deque(maxlen=self._stats_window_size)
+            self.collect_round(task)
+            self.update_knowledge_basis()
+            self.reencode_pending_tasks()
+            return self.knowledge.theta(task.name).copy()
+        finally:
+            for name, value in saved.items():
+                setattr(self, name, value)
+            self.policy.current_sigma = saved_sigma
+            if task.name not in self._task_info:
+                self._samplers.pop(task.name, None)  # a task met only here keeps no sampler
+            self._quiet_rounds = False
 
     # ------------------------------------------------------------------ learn
     def _init_callback(self, callback: MaybeCallback, progress_bar: bool = False) -> BaseCallback:

@@ -13,6 +13,12 @@ With this convention
 
 (with the column-major vec of linear algebra texts the Hessian is ``−(x xᵀ ⊗ I_{n_a}) / σ²`` instead). The
 Hessian does not depend on θ, so evaluating it "at α_t" (the paper) or at the sampling parameters is the same.
+
+σ may also be one standard deviation per action dimension, ``(n_a,)`` (the learners that learn σ,
+:mod:`sb3_xdomain.common.natural_gradient`); then ``σ²`` above reads ``diag(σ²)`` and the Hessian is
+``−(diag(σ⁻²) ⊗ x xᵀ)``. The learners choose their own rollouts through :meth:`BaseLearner.sample` (plain
+linear-Gaussian sampling unless overridden, see :mod:`sb3_xdomain.common.random_search`). ``docs/base_learners.md``
+compares the learners.
 """
 
 from __future__ import annotations
@@ -20,8 +26,12 @@ from __future__ import annotations
 import warnings
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:  # sampling imports this module
+    from sb3_xdomain.common.sampling import TrajectorySampler
 
 HESSIAN_WEIGHTINGS = ("cost", "fisher", "shifted")
 
@@ -124,12 +134,17 @@ class PolicyGradientResult:
     :param hessian: ``(d_g, d_g)`` ``Γ_t``, symmetric positive definite
     :param gradient: ``(d_g,)`` the gradient used (natural for eNAC, vanilla for REINFORCE), before the step size
     :param mean_return: the mean undiscounted return of the batch
+    :param sigma: ``(n_a,)`` (one per action) or ``(1,)`` (shared) the exploration standard deviation the task
+        should be sampled with next, for a learner that learns it
+        (:class:`~sb3_xdomain.common.natural_gradient.TrustRegionNAC`); ``None``: keep the one the batch was
+        sampled with. ``hessian`` is always the one of the batch's own σ
     """
 
     alpha: np.ndarray
     hessian: np.ndarray
     gradient: np.ndarray
     mean_return: float
+    sigma: np.ndarray | None = None
 
 
 class BaseLearner(ABC):
@@ -140,7 +155,7 @@ class BaseLearner(ABC):
 
     **The Hessian Γ.** Paper §5.2: ``Γ_t = −E[ℜ(τ) Σ_m ∇²_θ log π(a_m|x_m)]``, i.e. here
     ``Γ = mean_i w(τ_i) Σ_m (I_{n_a} ⊗ x_m x_mᵀ) / σ² + ridge · I`` for a trajectory weight ``w``. The bound it
-    comes from (Kober & Peters 2011) needs ``w ≥ 0``, the benchmark rewards are negative (DESIGN §1), hence:
+    comes from (Kober & Peters 2011) needs ``w ≥ 0``, the benchmark rewards are negative (docs/design.md §1), hence:
 
     - ``"cost"``: ``w = −R`` (the authors' code). Valid when rewards are ``≤ 0``; negative weights (trajectories
       with a positive return) are clipped to 0.
@@ -198,6 +213,9 @@ class BaseLearner(ABC):
         self.hessian_ridge = hessian_ridge
         self.hessian_ridge_floor = hessian_ridge_floor
         self.normalize_step = normalize_step
+        # The task's initial exploration σ (the algorithm's ``sigma``), set before each step by the algorithm like
+        # ``learning_rate``; the learners that learn σ bound it relative to this one (None: the batch's σ).
+        self.sigma_reference: float | None = None
 
     # ------------------------------------------------------------------------------------------------ helpers
     def _check_params(self) -> None:
@@ -221,6 +239,18 @@ class BaseLearner(ABC):
         return sigma
 
     @staticmethod
+    def _check_sigma_vector(sigma: float | np.ndarray, n_a: int) -> np.ndarray:
+        """σ as an ``(n_a,)`` array: a scalar is broadcast to every action dimension."""
+        sigma = np.asarray(sigma, dtype=np.float64)
+        if sigma.ndim == 0:
+            sigma = np.full(n_a, float(sigma))
+        if sigma.shape != (n_a,):
+            raise ValueError(f"sigma must be a scalar or have shape (n_a,) = ({n_a},), got shape {sigma.shape}")
+        if not np.all(np.isfinite(sigma) & (sigma > 0)):
+            raise ValueError(f"sigma (the exploration standard deviation) must be finite and > 0, got {sigma}")
+        return sigma
+
+    @staticmethod
     def _theta_matrix(theta: np.ndarray, trajectories: Trajectories) -> np.ndarray:
         """``Θ`` as an ``(n_a, n_x)`` matrix; a flat ``θ`` is read row-major."""
         n_x = trajectories.observations.shape[2]
@@ -235,6 +265,29 @@ class BaseLearner(ABC):
             )
         _check_finite("theta", theta)
         return theta
+
+    # ------------------------------------------------------------------------------------------------ sampling
+    def sample(
+        self,
+        sampler: TrajectorySampler,
+        theta: np.ndarray,
+        sigma: float | np.ndarray,
+        n_trajectories: int,
+        rng: np.random.Generator,
+    ) -> Trajectories:
+        """The batch :meth:`step` learns from: by default ``n_trajectories`` rollouts of ``a ~ N(Θ x, σ² I)``.
+
+        A learner that needs other rollouts (perturbed deterministic policies for random search) overrides this;
+        the algorithm always samples through it, so that :meth:`step` gets the batch it expects.
+
+        :param sampler: the task's sampler
+        :param theta: ``(n_a, n_x)`` the parameters to explore around
+        :param sigma: the exploration standard deviation σ (a scalar, or one per action dimension)
+        :param n_trajectories: N, the trajectories (environment episodes) of the round
+        :param rng: the generator of the start states and the exploration noise
+        :return: the batch
+        """
+        return sampler.sample(theta, sigma, n_trajectories, rng)  # type: ignore[arg-type]
 
     # ------------------------------------------------------------------------------------------------ the math
     def scores(self, theta: np.ndarray, sigma: float, trajectories: Trajectories) -> np.ndarray:
@@ -280,25 +333,29 @@ class BaseLearner(ABC):
             return np.ones_like(returns)
         return weights / mean if self.normalize_weights else weights
 
-    def hessian(self, sigma: float, trajectories: Trajectories) -> np.ndarray:
+    def hessian(self, sigma: float | np.ndarray, trajectories: Trajectories) -> np.ndarray:
         """``Γ = mean_i w(τ_i) Σ_m (I_{n_a} ⊗ x_m x_mᵀ) / σ² + ridge · I`` (paper §5.2, the second derivative).
 
-        :param sigma: the exploration standard deviation σ
+        :param sigma: the exploration standard deviation σ the batch was sampled with (or one per action, ``(n_a,)``)
         :param trajectories: the batch
         :return: ``(d_g, d_g)`` symmetric positive definite, for the row-major vec of Θ
         """
         self._check_params()
-        sigma = self._check_sigma(sigma)
+        n_a = trajectories.actions.shape[2]
+        per_action = np.ndim(sigma) != 0
+        sigma_vector = self._check_sigma_vector(sigma, n_a) if per_action else None
+        sigma = 1.0 if per_action else self._check_sigma(sigma)  # type: ignore[arg-type]
         trajectories.validate()
         weights = self.trajectory_weights(trajectories)
         valid = trajectories.valid[..., None]
         x = np.where(valid, trajectories.observations, 0.0)
         n_x = x.shape[2]
-        n_a = trajectories.actions.shape[2]
         # mean_i w_i Σ_m x_m x_mᵀ / σ²: one (n_x, n_x) block, repeated n_a times on the diagonal (I_{n_a} ⊗ ·).
         block = np.einsum("n,nmx,nmy->xy", weights, x, x) / (trajectories.n_trajectories * sigma**2)
         block = 0.5 * (block + block.T)
-        gamma_t = np.kron(np.eye(n_a), block)
+        # With one σ_i per action the i-th diagonal block is divided by σ_i² (diag(σ⁻²) ⊗ ·).
+        scales = np.eye(n_a) if sigma_vector is None else np.diag(sigma_vector**-2)
+        gamma_t = np.kron(scales, block)
         d_g = n_a * n_x
         ridge = self.hessian_ridge * np.trace(gamma_t) / d_g + self.hessian_ridge_floor
         gamma_t[np.diag_indices(d_g)] += ridge

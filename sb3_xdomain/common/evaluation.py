@@ -47,10 +47,14 @@ def policy_gradient_curve(
     learner = model.base_learner
     curve = np.empty(n_iterations + 1)
     for iteration in range(n_iterations + 1):
-        batch = sampler.sample(weights, sigma, n_trajectories, rng)
+        # The learner draws its own rollouts (N trajectories around θ, or ARS's perturbed policies).
+        batch = learner.sample(sampler, weights, sigma, n_trajectories, rng)
         curve[iteration] = float(np.mean(batch.returns))
         if iteration < n_iterations:
-            weights = learner.step(weights, sigma, batch).alpha.reshape(weights.shape)
+            result = learner.step(weights, sigma, batch)
+            weights = result.alpha.reshape(weights.shape)
+            if result.sigma is not None:  # a learner that adapts its exploration (TrustRegionNAC)
+                sigma = result.sigma
     return curve
 
 

@@ -147,6 +147,22 @@ class LifelongKnowledge:
         vector = self.alphas[task] if base is None else base.theta(task)
         return np.asarray(vector, dtype=np.float64).reshape(n_a, n_x)
 
+    def prior_theta(self, group: str) -> np.ndarray | None:
+        """
+        The group's prior policy (n_a × n_x), what the tasks learned in it so far say about a new one, or ``None``
+        before the group's first task: Ψ_g L s̄_g (cross-domain), L_g s̄_g (PG-ELLA) — the mean θ_t of the group,
+        through its basis — and the mean α_t of the group's tasks without sharing.
+        """
+        members = [task for task, g in self.task_groups.items() if g == group]
+        if not members:
+            return None
+        shape = self.task_shapes[members[0]]
+        base = self.base_for(group)
+        if base is None:
+            return np.mean([self.alphas[task] for task in members], axis=0).reshape(shape)
+        prior = base.prior_theta(group)
+        return None if prior is None else prior.reshape(shape)
+
     def alpha(self, task: str) -> np.ndarray:
         """The task's latest base-learner parameters α_t as a matrix (n_a × n_x)."""
         return self.alphas[task].reshape(self.task_shapes[task])

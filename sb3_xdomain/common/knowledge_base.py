@@ -9,7 +9,7 @@ row-major vec of the ``(n_a, n_x)`` gain matrix), the knowledge base minimises t
 
 by alternating over ``L``, ``Ψ_g`` (eq. 6, 7, or exact block solves) and the codes (Lasso).
 
-**Per-group sufficient statistics** (DESIGN §2). With the *column-major* vec of the ``(d_g, k)`` basis
+**Per-group sufficient statistics** (docs/design.md §2). With the *column-major* vec of the ``(d_g, k)`` basis
 ``B_g = Ψ_g L`` (``B.reshape(-1, order="F")``) and ``vec(Γ M s sᵀ) = (s sᵀ ⊗ Γ) vec(M)``, each group keeps
 
     A_g = Σ_t (s_t s_tᵀ) ⊗ Γ_t,   b_g = Σ_t vec(Γ_t α_t s_tᵀ) = Σ_t s_t ⊗ (Γ_t α_t),
@@ -36,6 +36,7 @@ from sklearn.linear_model import Lasso, LassoLars
 MU_DEFAULT = math.exp(-5)  # the paper's μ1 = μ2 = μ3 = e⁻⁵ (§7)
 UPDATE_RULES = ("exact", "gradient")
 PSI_INITS = ("fit", "identity", "random")
+CODE_PRIORS = ("zero", "group_mean")
 _STATE_VERSION = 1
 _STATE_KEYS = frozenset(
     {
@@ -60,7 +61,7 @@ _STATE_KEYS = frozenset(
 
 
 def _vec(matrix: np.ndarray) -> np.ndarray:
-    """Column-major vec (DESIGN §2)."""
+    """Column-major vec (docs/design.md §2)."""
     return matrix.reshape(-1, order="F")
 
 
@@ -78,14 +79,15 @@ class _GroupStatistics:
     c: float  # Σ αᵀ Γ α
     l1: float  # Σ ||s||₁
     n: int  # |G_g|
+    s: np.ndarray  # (k,)  Σ s_t, the group's code sum (its prior code s̄_g = s / n)
 
     @classmethod
     def zeros(cls, n_components: int, param_dim: int) -> _GroupStatistics:
         size = n_components * param_dim
-        return cls(A=np.zeros((size, size)), b=np.zeros(size), c=0.0, l1=0.0, n=0)
+        return cls(A=np.zeros((size, size)), b=np.zeros(size), c=0.0, l1=0.0, n=0, s=np.zeros(n_components))
 
     def copy(self) -> _GroupStatistics:
-        return _GroupStatistics(A=self.A.copy(), b=self.b.copy(), c=self.c, l1=self.l1, n=self.n)
+        return _GroupStatistics(A=self.A.copy(), b=self.b.copy(), c=self.c, l1=self.l1, n=self.n, s=self.s.copy())
 
     def add(self, alpha: np.ndarray, hessian: np.ndarray, code: np.ndarray, sign: float) -> None:
         """Add (``sign=+1``) or remove (``-1``) one task's contribution, in place."""
@@ -95,12 +97,14 @@ class _GroupStatistics:
             self.b += sign * np.kron(code, gamma_alpha)
         self.c += sign * float(alpha @ gamma_alpha)
         self.l1 += sign * float(np.abs(code).sum())
+        self.s = self.s + sign * code
         self.n += int(sign)
         if self.n == 0:  # no task left: drop the rounding residue of the subtractions
             self.A[:] = 0.0
             self.b[:] = 0.0
             self.c = 0.0
             self.l1 = 0.0
+            self.s[:] = 0.0
         self.l1 = max(self.l1, 0.0)
 
 
@@ -111,7 +115,7 @@ def _sqrt_factor(hessian: np.ndarray) -> np.ndarray:
     except np.linalg.LinAlgError:
         eigenvalues, eigenvectors = np.linalg.eigh(hessian)
         # Clipping the tiny negative eigenvalues of a PSD Γ avoids the complex square roots of a naive sqrtm
-        # (a pitfall of public implementations, DESIGN §2); a clearly indefinite Γ was refused by validation.
+        # (a pitfall of public implementations, docs/design.md §2); a clearly indefinite Γ was refused by validation.
         return eigenvectors * np.sqrt(np.clip(eigenvalues, 0.0, None))
 
 
@@ -132,7 +136,7 @@ class KnowledgeBase:
 
     a step is ``L ← L − η_L ∂ê/∂L``, then ``Ψ_g ← Ψ_g − η_Ψ ∂ê/∂Ψ_g`` at the new ``L`` (sequential, so each step
     lowers ê with the automatic step sizes). ``"exact"`` (default): ê is quadratic in ``L`` for fixed ``Ψ, s`` and
-    in ``Ψ_g`` for fixed ``L, s``; the block minimisers solve (DESIGN §2, checked by finite differences in the
+    in ``Ψ_g`` for fixed ``L, s``; the block minimisers solve (docs/design.md §2, checked by finite differences in the
     tests)
 
         [Σ_g (1/|G_g|) (I_k ⊗ Ψ_g)ᵀ A_g (I_k ⊗ Ψ_g) + μ3 I] vec(L) = Σ_g (1/|G_g|) (I_k ⊗ Ψ_g)ᵀ b_g
@@ -186,6 +190,17 @@ class KnowledgeBase:
     ``Lasso`` (coordinate descent) first; should it not converge (nearly collinear columns), ``LassoLars`` (the exact
     homotopy, same objective) and the code with the lower objective is kept.
 
+    **Prior-centred encoding** (``code_prior="group_mean"``, ``docs/prior.md``). The paper's penalty ``μ1 ||s||₁``
+    pulls every code towards ``s = 0``, i.e. towards ``θ = 0``; a new task's first ``α_t``, one step from where it
+    started, is then encoded as a small perturbation of zero, and what the group's other tasks say about it is
+    lost. With the group's mean code ``s̄_g`` (over its *other* tasks: leave-one-out, so a task is never its own
+    prior) the penalty becomes ``μ1 ||s − s̄_g||₁``: the task is described as the group's typical task plus a few
+    sparse deviations. Substituting ``s = s̄_g + u`` gives an ordinary Lasso in ``u``,
+    ``argmin_u ||Uᵀ(α − B s̄_g) − Uᵀ B u||² + μ1 ||u||₁``, solved by the same scikit-learn call. The statistics
+    ``A_g, b_g`` are written in terms of ``s_t`` and do not change; eq. 5 keeps its form with ``||s_t − s̄_g||₁``
+    in place of ``||s_t||₁`` (the ``objective`` diagnostic still reports the paper's ``||s_t||₁``). A group's
+    only task, or a group's first task, has no prior and is encoded as in the paper.
+
     :param n_components: the number ``k`` of latent components (columns of ``L``)
     :param latent_dim: the number ``d`` of rows of ``L``; ``None``: the parameter dimension of the first group
     :param mu1: the weight μ1 of the ℓ1 penalty on the codes (paper: e⁻⁵)
@@ -198,13 +213,15 @@ class KnowledgeBase:
     :param n_gradient_steps: the number of (``L``, ``Ψ_g``) steps per :meth:`update_basis` (alternating solves for
         the exact rule)
     :param damping: the proximal weight ρ of the exact rule, absolute, in the units of Γ (above); 0: the plain
-        exact block minimiser of DESIGN §2
+        exact block minimiser of docs/design.md §2
     :param psi_init: how a new group's ``Ψ_g`` starts: ``"fit"``, ``"identity"`` or ``"random"`` (above)
     :param fixed_projection: PG-ELLA: one group, ``Ψ = I``
     :param lasso_max_iter: ``max_iter`` of scikit-learn's ``Lasso`` (coordinate descent); when it is reached (nearly
         collinear columns of ``Uᵀ B_g``), scikit-learn's ``LassoLars`` solves the same problem exactly instead
     :param lasso_tol: ``tol`` of scikit-learn's ``Lasso`` (small: the problems have ``k`` unknowns)
     :param auto_revive: call :meth:`revive_dead_columns` before every Lasso encoding
+    :param code_prior: where the Lasso shrinks a code: ``"zero"`` (the paper, ``μ1 ||s||₁``) or
+        ``"group_mean"`` (``μ1 ||s − s̄_g||₁``, the mean code of the task's group; see "Prior-centred encoding")
     :param seed: seed of the generator that draws ``L``, random ``Ψ_g`` and revived columns
     """
 
@@ -225,6 +242,7 @@ class KnowledgeBase:
         lasso_max_iter: int = 10_000,
         lasso_tol: float = 1e-10,
         auto_revive: bool = True,
+        code_prior: str = "zero",
         seed: int | None = None,
     ) -> None:
         self.n_components = n_components
@@ -242,6 +260,7 @@ class KnowledgeBase:
         self.lasso_max_iter = lasso_max_iter
         self.lasso_tol = lasso_tol
         self.auto_revive = auto_revive
+        self.code_prior = code_prior
         self.seed = seed
 
     # ======================================================================================== parameters
@@ -261,6 +280,7 @@ class KnowledgeBase:
         "lasso_max_iter",
         "lasso_tol",
         "auto_revive",
+        "code_prior",
         "seed",
     )
 
@@ -328,6 +348,8 @@ class KnowledgeBase:
             raise ValueError(f"lasso_max_iter must be an int >= 1, got {self.lasso_max_iter!r}")
         if not (np.isfinite(self.lasso_tol) and self.lasso_tol > 0):
             raise ValueError(f"lasso_tol must be a finite number > 0, got {self.lasso_tol!r}")
+        if self.code_prior not in CODE_PRIORS:
+            raise ValueError(f"code_prior must be one of {CODE_PRIORS}, got {self.code_prior!r}")
 
     # ======================================================================================== introspection
     @property
@@ -421,6 +443,34 @@ class KnowledgeBase:
         """
         self._require_task(task)
         return self.basis(self.task_groups_[task]) @ self.codes_[task]
+
+    def prior_code(self, group: str, exclude: str | None = None) -> np.ndarray | None:
+        """The group's mean code ``s̄_g`` over its tasks (without ``exclude``), ``None`` if there are none.
+
+        :param group: the group name
+        :param exclude: a task left out of the mean (leave-one-out: a task's own prior excludes it)
+        """
+        self._require_group(group)
+        stats = self.statistics_[group]
+        total, count = stats.s, stats.n
+        if exclude is not None and self.task_groups_.get(exclude) == group:
+            total, count = total - self.codes_[exclude], count - 1
+        return None if count == 0 else total / count
+
+    def prior_theta(self, group: str) -> np.ndarray | None:
+        """The group's prior policy ``B_g s̄_g = Ψ_g L s̄_g`` (the mean ``θ_t`` of its tasks), ``None`` if it has
+        no task yet. What a new task of the group starts from with ``new_task_start="prior"``.
+
+        :param group: the group name
+        """
+        if not self.has_group(group):
+            return None
+        code = self.prior_code(group)
+        return None if code is None else self.basis(group) @ code
+
+    def _centre(self, group: str, exclude: str | None = None) -> np.ndarray | None:
+        """The Lasso's centre for a task of ``group``: its prior code with ``code_prior="group_mean"``."""
+        return self.prior_code(group, exclude) if self.code_prior == "group_mean" else None
 
     # ======================================================================================== groups and tasks
     def _initialise(self, first_param_dim: int) -> None:
@@ -539,8 +589,14 @@ class KnowledgeBase:
             )
         return alpha, hessian
 
-    def _encode(self, alpha: np.ndarray, hessian: np.ndarray, basis: np.ndarray) -> np.ndarray:
-        """Lasso (§5.2): ``argmin_s ||Uᵀ α − Uᵀ B s||² + μ1 ||s||₁`` with ``Γ = U Uᵀ``."""
+    def _encode(
+        self, alpha: np.ndarray, hessian: np.ndarray, basis: np.ndarray, centre: np.ndarray | None = None
+    ) -> np.ndarray:
+        """Lasso (§5.2): ``argmin_s ||Uᵀ α − Uᵀ B s||² + μ1 ||s − c||₁`` with ``Γ = U Uᵀ`` and the centre ``c``
+        (``None``: ``c = 0``, the paper). Solved as ``s = c + u`` with ``u`` the Lasso of the residual
+        ``α − B c`` (see "Prior-centred encoding")."""
+        if centre is not None:
+            return centre + self._encode(alpha - basis @ centre, hessian, basis)
         factor = _sqrt_factor(hessian)
         X = factor.T @ basis
         y = factor.T @ alpha
@@ -643,7 +699,7 @@ class KnowledgeBase:
                     L, _ = self._revived(L)
                 if self.psi_init == "fit" and stats.n == 0 and not self.fixed_projection:
                     psi = self._fit_psi(psi, L, alpha, hessian)
-                code = self._encode(alpha, hessian, psi @ L)
+                code = self._encode(alpha, hessian, psi @ L, self._centre(group))
                 nnz_counts += code != 0
                 code_sum += code
             stats.add(alpha, hessian, code, +1.0)
@@ -694,7 +750,7 @@ class KnowledgeBase:
             if self.auto_revive:
                 L, _ = self._revived(L)
             alpha, hessian, old = self.alphas_[task], self.hessians_[task], self.codes_[task]
-            code = self._encode(alpha, hessian, self.psi_[group] @ L)
+            code = self._encode(alpha, hessian, self.psi_[group] @ L, self._centre(group, exclude=task))
             stats = self.statistics_[group].copy()
             stats.add(alpha, hessian, old, -1.0)
             stats.add(alpha, hessian, code, +1.0)
@@ -715,7 +771,7 @@ class KnowledgeBase:
         d_g, k = psi.shape[0], self.n_components
         if stats.n == 0:
             return np.zeros((d_g, k))
-        # Σ_t Γ_t B s_t s_tᵀ = mat(A_g vec(B)),  Σ_t Γ_t α_t s_tᵀ = mat(b_g)   (DESIGN §2)
+        # Σ_t Γ_t B s_t s_tᵀ = mat(A_g vec(B)),  Σ_t Γ_t α_t s_tᵀ = mat(b_g)   (docs/design.md §2)
         return 2.0 * (_mat(stats.A @ _vec(psi @ L), d_g, k) - _mat(stats.b, d_g, k)) / stats.n
 
     def _gradient_L(self, L: np.ndarray, psis: dict[str, np.ndarray]) -> np.ndarray:
@@ -744,7 +800,9 @@ class KnowledgeBase:
         return grad_L, grad_psi
 
     def _system_L(self, psis: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-        """``M, r`` of ``M vec(L) = r``, the exact L-solve (DESIGN §2); ê = vec(L)ᵀ M vec(L) − 2 rᵀ vec(L) + const."""
+        """``M, r`` of ``M vec(L) = r``, the exact L-solve (docs/design.md §2).
+
+        ê = vec(L)ᵀ M vec(L) − 2 rᵀ vec(L) + const."""
         d, k = self.latent_dim_, self.n_components
         M = self.mu3 * np.eye(d * k)
         r = np.zeros(d * k)
@@ -761,7 +819,7 @@ class KnowledgeBase:
         return M, r
 
     def _system_psi(self, group: str, L: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``M, r`` of ``M vec(Ψ_g) = r``, the exact Ψ-solve (DESIGN §2)."""
+        """``M, r`` of ``M vec(Ψ_g) = r``, the exact Ψ-solve (docs/design.md §2)."""
         stats = self.statistics_[group]
         d_g, d, k = self.param_dims_[group], self.latent_dim_, self.n_components
         A4 = stats.A.reshape(k, d_g, k, d_g)
@@ -831,7 +889,7 @@ class KnowledgeBase:
 
     def update_basis(self, group: str, *, update_L: bool = True, update_psi: bool = True) -> dict[str, float]:
         """Update ``L`` and ``Ψ_g`` (§5.2, "Learning the Policy"): gradient steps (eq. 6, 7 re-derived) or exact
-        alternating block solves (DESIGN §2), ``n_gradient_steps`` times, ``L`` first.
+        alternating block solves (docs/design.md §2), ``n_gradient_steps`` times, ``L`` first.
 
         :param group: the group whose ``Ψ_g`` is updated (``L`` uses every group)
         :param update_L: update ``L`` (``False``: keep the shared knowledge fixed, e.g. to learn a novel domain's
@@ -943,7 +1001,7 @@ class KnowledgeBase:
             hessians={t: h.copy() for t, h in self.hessians_.items()},
             codes={t: s.copy() for t, s in self.codes_.items()},
             statistics={
-                g: {"A": s.A.copy(), "b": s.b.copy(), "c": s.c, "l1": s.l1, "n": s.n}
+                g: {"A": s.A.copy(), "b": s.b.copy(), "c": s.c, "l1": s.l1, "n": s.n, "s": s.s.copy()}
                 for g, s in self.statistics_.items()
             },
             nnz_counts=self.nnz_counts_.copy(),
@@ -972,6 +1030,7 @@ class KnowledgeBase:
         if state["version"] != _STATE_VERSION:
             raise ValueError(f"state version {state['version']!r} is not supported (expected {_STATE_VERSION})")
         params = dict(state["params"])
+        params.setdefault("code_prior", "zero")  # files of release 0.1.0 predate the option
         if set(params) != set(self._PARAM_NAMES):
             raise ValueError(f"state params must have exactly the keys {list(self._PARAM_NAMES)}")
         new = KnowledgeBase(**params)
@@ -1068,6 +1127,8 @@ class KnowledgeBase:
                     c=float(v["c"]),
                     l1=float(v["l1"]),
                     n=int(v["n"]),
+                    # Σ s_t of the group: files of release 0.1.0 lack it; it follows from the codes
+                    s=np.array(v["s"], dtype=np.float64) if "s" in v else statistics[g].s,
                 )
                 for g, v in state["statistics"].items()
             }
@@ -1092,7 +1153,10 @@ class KnowledgeBase:
         for g in groups:
             stats, ref = given[g], statistics[g]
             size = k * self.param_dims_[g]
-            for name, shape in (("A", (size, size)), ("b", (size,)), ("c", ()), ("l1", ()), ("n", ())):
+            checked = [("A", (size, size)), ("b", (size,)), ("c", ()), ("l1", ()), ("n", ())]
+            if "s" in stats:
+                checked.append(("s", (k,)))
+            for name, shape in checked:
                 got = np.asarray(stats[name], dtype=np.float64)
                 if got.shape != shape or not np.all(np.isfinite(got)):
                     raise ValueError(f"statistics[{g!r}][{name!r}] has shape {got.shape} or NaN/inf, expected {shape}")

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
 from sb3_xdomain.common.base_learners import Trajectories
+from sb3_xdomain.envs.compiled import rollout as compiled_rollout
 
 
 def policy_features(observations: np.ndarray, use_bias: bool) -> np.ndarray:
@@ -41,6 +43,11 @@ class NonFiniteRolloutError(ValueError):
 
 
 def _check_finite(name: str, observations: np.ndarray, rewards: np.ndarray, mask: np.ndarray | None) -> None:
+    # Fast path (the full check costs more than a compiled rollout): a sum is finite only if all its terms are; a
+    # NaN or inf term, masked-out padding or a sum that overflowed takes the full check below.
+    with np.errstate(all="ignore"):
+        if np.isfinite(np.sum(observations)) and np.isfinite(np.sum(rewards)):
+            return
     valid = np.ones(rewards.shape, dtype=bool) if mask is None else mask
     bad_obs = ~np.all(np.isfinite(observations), axis=-1) & valid
     bad_rew = ~np.isfinite(rewards) & valid
@@ -90,10 +97,49 @@ class TrajectorySampler(ABC):
         """
 
 
+def numpy_rollout(
+    system: Any, observations: np.ndarray, noise: np.ndarray, weights: np.ndarray, sigma: float, use_bias: bool
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """
+    K linear-Gaussian policies rolled out on a batched simulator, one ``batch_step`` over all rows per step (what
+    :func:`sb3_xdomain.envs.compiled.rollout` computes in one compiled call, for the systems it knows).
+
+    :param system: The simulator: ``batch_step(observations, actions) -> (observations, rewards, terminated)``.
+    :param observations: ``(K·N, n_obs)`` start observations; rows ``k N … (k + 1) N - 1`` follow policy ``k``.
+    :param noise: ``(horizon, K·N, n_a)`` standard-normal exploration noise.
+    :param weights: ``(K, n_a, n_x)`` the policies' weights.
+    :param sigma: The exploration noise's standard deviation: ``a = Θ x + σ ε``.
+    :param use_bias: Whether the features carry a bias term.
+    :return: Features ``(K·N, horizon, n_x)``, sampled (unclipped) actions ``(K·N, horizon, n_a)``, rewards
+        ``(K·N, horizon)`` and the mask of valid steps ``(K·N, horizon)`` (False after a termination).
+    """
+    n_policies, n_a, n_x = weights.shape
+    rows, horizon = observations.shape[0], noise.shape[0]
+    features = np.empty((rows, horizon, n_x))
+    actions = np.empty((rows, horizon, n_a))
+    rewards = np.empty((rows, horizon))
+    mask = np.ones((rows, horizon), dtype=bool)
+    alive = np.ones(rows, dtype=bool)
+    observation = observations
+    for step in range(horizon):
+        x = policy_features(observation, use_bias)
+        mean = np.einsum("kni,kai->kna", x.reshape(n_policies, rows // n_policies, n_x), weights)
+        action = mean.reshape(rows, n_a) + sigma * noise[step]
+        features[:, step] = x
+        actions[:, step] = action
+        observation, reward, terminated = system.batch_step(observation, action)
+        rewards[:, step] = reward
+        mask[:, step] = alive
+        alive &= ~np.asarray(terminated, dtype=bool)
+    return features, actions, rewards, mask
+
+
 class BatchedSampler(TrajectorySampler):
     """
     Steps all N trajectories in one numpy operation through the environment's ``batch_reset``/``batch_step``
-    (every :mod:`sb3_xdomain.envs` domain has them).
+    (every :mod:`sb3_xdomain.envs` domain has them), or, for the benchmark domains, rolls them out in one compiled
+    call (:func:`sb3_xdomain.envs.compiled.rollout`: the same start states, noise and trajectories, to rounding;
+    ``SB3_XDOMAIN_COMPILED=0`` turns it off).
     """
 
     def sample(self, theta: np.ndarray, sigma: float, n_trajectories: int, rng: np.random.Generator) -> Trajectories:
@@ -109,26 +155,17 @@ class BatchedSampler(TrajectorySampler):
         :param weights: Array (K, n_a, n_x) of the K policies' weights.
         :return: The K batches, in the order of ``weights``. With K = 1 this is :meth:`sample`.
         """
-        n_policies, n_a, n_x = weights.shape
+        n_policies, n_a = weights.shape[:2]
         rows, horizon = n_policies * n_trajectories, self.horizon
         system = self.env.unwrapped
-        features = np.empty((rows, horizon, n_x))
-        actions = np.empty((rows, horizon, n_a))
-        rewards = np.empty((rows, horizon))
-        mask = np.ones((rows, horizon), dtype=bool)
-        alive = np.ones(rows, dtype=bool)
-        observation = system.batch_reset(rows, rng)
+        observations = system.batch_reset(rows, rng)
         noise = rng.standard_normal((horizon, rows, n_a))
-        for step in range(horizon):
-            x = policy_features(observation, self.use_bias)
-            mean = np.einsum("kni,kai->kna", x.reshape(n_policies, n_trajectories, n_x), weights)
-            action = mean.reshape(rows, n_a) + sigma * noise[step]
-            features[:, step] = x
-            actions[:, step] = action
-            observation, reward, terminated = system.batch_step(observation, action)
-            rewards[:, step] = reward
-            mask[:, step] = alive
-            alive &= ~np.asarray(terminated, dtype=bool)
+        compiled = compiled_rollout(system, observations, noise, weights, sigma, self.use_bias)
+        if compiled is None:
+            features, actions, rewards, mask = numpy_rollout(system, observations, noise, weights, sigma, self.use_bias)
+        else:  # the kernels simulate only domains that never terminate: every step is valid
+            features, actions, rewards = compiled
+            mask = np.ones((rows, horizon), dtype=bool)
         batches = []
         for k in range(n_policies):
             part = slice(k * n_trajectories, (k + 1) * n_trajectories)

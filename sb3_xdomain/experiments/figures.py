@@ -20,8 +20,12 @@ from sb3_xdomain.experiments.results import (
 )
 
 LABELS = {"CrossDomainPGELLA": "Cross-Domain", "PGELLA": "PG-ELLA", "PG": "Standard PG",
-          "PG-lifelong": "PG (lifelong α_t)"}
-COLOURS = {"CrossDomainPGELLA": "tab:red", "PGELLA": "tab:blue", "PG": "tab:green", "PG-lifelong": "tab:gray"}
+          "PG-lifelong": "PG (lifelong α_t)", "ThetaStar": "θ* alone"}
+COLOURS = {"CrossDomainPGELLA": "tab:red", "PGELLA": "tab:blue", "PG": "tab:green", "PG-lifelong": "tab:gray",
+           "ThetaStar": "tab:orange"}
+#: Figure 2's title per protocol (``Protocol.name``).
+TITLES = {"paper": "Learning after interleaved lifelong training",
+          "authors": "Learning after θ* pre-training and lifelong training (the authors' protocol)"}
 DOMAIN_TITLES = {"SM": "Simple mass", "DM": "Double mass", "CP": "Cart-pole", "DCP": "Double cart-pole",
                  "Bike": "Bicycle", "HC": "Helicopter"}
 
@@ -47,8 +51,13 @@ def _curve_panel(ax: plt.Axes, methods: dict[str, np.ndarray], title: str) -> No
     ax.grid(alpha=0.3)
 
 
-def plot_figure2(per_domain: dict[str, dict[str, np.ndarray]], path: str | pathlib.Path) -> None:
-    """Six learning-curve panels (mean and 95 % CI over seeds) and the jumpstart bars (paper Fig. 2a-d)."""
+def plot_figure2(per_domain: dict[str, dict[str, np.ndarray]], path: str | pathlib.Path,
+                 protocol: str = "paper") -> None:
+    """
+    Six learning-curve panels (mean and 95 % CI over seeds) and the jumpstart bars (paper Fig. 2a-d).
+
+    :param protocol: The protocol the curves come from (``"paper"`` or ``"authors"``), for the title.
+    """
     domains = list(per_domain)
     n_cols = 4
     n_rows = max(2, int(np.ceil(len(domains) / (n_cols - 1))))
@@ -60,7 +69,8 @@ def plot_figure2(per_domain: dict[str, dict[str, np.ndarray]], path: str | pathl
         if i == 0:
             ax.legend(fontsize=8)
     ax = fig.add_subplot(grid[:, n_cols - 1])
-    methods = [m for m in ("PGELLA", "CrossDomainPGELLA", "PG-lifelong") if any(m in v for v in per_domain.values())]
+    methods = [m for m in ("PGELLA", "CrossDomainPGELLA", "PG-lifelong", "ThetaStar")
+               if any(m in v for v in per_domain.values())]
     width = 0.8 / (len(methods) + 1)
     y = np.arange(len(domains))
     for k, method in enumerate(methods):
@@ -85,7 +95,7 @@ def plot_figure2(per_domain: dict[str, dict[str, np.ndarray]], path: str | pathl
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3, axis="x")
     n_seeds = next(iter(next(iter(per_domain.values())).values())).shape[0]
-    fig.suptitle(f"Learning after interleaved lifelong training ({n_seeds} seeds)")
+    fig.suptitle(f"{TITLES.get(protocol, protocol)} ({n_seeds} seeds)")
     _save(fig, path)
 
 

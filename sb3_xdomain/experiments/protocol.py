@@ -16,12 +16,19 @@ All curves of a domain's tasks are sampled together (:func:`policy_gradient_curv
 :func:`sb3_xdomain.common.evaluation.policy_gradient_curve` with the same seed, one simulator call for all of them.
 Every curve of a task starts from the same seed, so the methods are compared on the same start states and noise
 (common random numbers).
+
+Two protocols (``Protocol.name``, ``docs/protocols.md``): ``"paper"`` is §7 as written (above). ``"authors"`` is what
+the authors' MATLAB releases run: every task is first trained to θ* by ``theta_star_iterations`` eNAC iterations
+from zeros (:func:`theta_star_pretraining`, their ``calcThetaStar.m``), each task's first lifelong round explores
+from and steps at its θ* (:func:`start_new_tasks_from`, their ``learningTheta.m``), and standard PG starts from
+θ ~ U[0, 1) (:func:`authors_pg_starts`, their ``constructPolicies.m``). Its controls: ``"PG-lifelong"`` (PG through
+the same lifelong rounds, also from θ*) and ``"ThetaStar"`` (the curve from θ* alone, no lifelong phase).
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -34,6 +41,7 @@ from sb3_xdomain.common.sampling import BatchedSampler, TrajectorySampler, polic
 from sb3_xdomain.common.suites import make_suite_stream
 from sb3_xdomain.common.task_stream import MultiDomainTaskStream, Task
 from sb3_xdomain.envs import stack_tasks
+from sb3_xdomain.envs.compiled import rollout as compiled_rollout
 
 #: The methods of Figure 2 and 3, in plotting order, and the class that learns each.
 METHODS: tuple[str, ...] = ("CrossDomainPGELLA", "PGELLA", "PG")
@@ -42,6 +50,14 @@ METHOD_CLASSES: dict[str, type[CrossDomainPGELLA]] = {
     "PGELLA": PGELLA,
     "PG": PG,
 }
+
+#: The protocols of :class:`Protocol` (``name``): the paper's §7 as written, and the authors' MATLAB code's.
+PROTOCOLS: tuple[str, ...] = ("paper", "authors")
+#: Where the ``"authors"`` protocol's θ* pre-training starts (``Protocol.theta_star_start``).
+THETA_STAR_STARTS: tuple[str, ...] = ("zeros", "uniform")
+
+#: A curve's start for :func:`_evaluate_tasks`: a trained model (its θ_t), fixed weights per task, or zeros (``None``).
+Start = CrossDomainPGELLA | Mapping[str, np.ndarray] | None
 
 
 @dataclass
@@ -57,6 +73,11 @@ class Protocol:
     :param eval_iterations: eNAC iterations of each learning curve (paper: 200).
     :param novel_domain: The domain of Figure 3, learned after the others (paper: the helicopter).
     :param novel_rounds: Lifelong rounds on each task of the novel domain before its curves (see the module).
+    :param name: ``"paper"`` (§7 as written) or ``"authors"`` (θ* pre-training, PG from U[0, 1); see the module).
+    :param theta_star_iterations: ``"authors"``: eNAC iterations of the θ* pre-training of every task (theirs: 200).
+    :param theta_star_start: ``"authors"``: where the θ* pre-training starts, ``"zeros"`` (standard PG's default
+        initial policy) or ``"uniform"`` (θ ~ U[0, 1) per entry, as the authors' ``main.m`` does: their
+        ``calcThetaStar`` starts from ``constructPolicies``; a draw apart from standard PG's).
     """
 
     n_trajectories: int = 100
@@ -67,9 +88,19 @@ class Protocol:
     eval_iterations: int = 200
     novel_domain: str = "HC"
     novel_rounds: int = 1
+    name: str = "paper"
+    theta_star_iterations: int = 200
+    theta_star_start: str = "zeros"
+
+    def __post_init__(self) -> None:
+        if self.name not in PROTOCOLS:
+            raise ValueError(f"Unknown protocol {self.name!r}; expected one of {list(PROTOCOLS)}.")
+        if self.theta_star_start not in THETA_STAR_STARTS:
+            raise ValueError(f"Unknown theta_star_start {self.theta_star_start!r}; expected one of "
+                             f"{list(THETA_STAR_STARTS)}.")
 
     def as_dict(self) -> dict[str, Any]:
-        return {
+        values = {
             "n_trajectories": self.n_trajectories,
             "horizon": self.horizon,
             "tasks_per_domain": self.tasks_per_domain,
@@ -79,6 +110,12 @@ class Protocol:
             "novel_domain": self.novel_domain,
             "novel_rounds": self.novel_rounds,
         }
+        # The paper protocol's dict (and so its cache fingerprints) stays what it was before protocols existed.
+        if self.name != "paper":
+            values["name"] = self.name
+            values["theta_star_iterations"] = self.theta_star_iterations
+            values["theta_star_start"] = self.theta_star_start
+        return values
 
 
 @dataclass
@@ -92,6 +129,8 @@ class SeedResult:
     :param domains: Each task's domain.
     :param rounds: Lifelong rounds each method took (``-1``: not trained).
     :param wall_time: Seconds spent on the seed.
+    :param extras: JSON-serialisable details of the protocol (``"authors"``: every task's θ*, its pre-training curve,
+        standard PG's start θ and the σ drawn with it), ``{}`` for the paper's.
     """
 
     curves: np.ndarray
@@ -100,6 +139,7 @@ class SeedResult:
     domains: list[str]
     rounds: dict[str, int] = field(default_factory=dict)
     wall_time: float = 0.0
+    extras: dict[str, Any] = field(default_factory=dict)
 
 
 # ---------------------------------------------------------------------------------------------------- curves
@@ -135,7 +175,8 @@ def _sample_stacked(
 ) -> list[Trajectories]:
     """
     :meth:`BatchedSampler.sample` for several policies (on one task or on several tasks of one domain), in one
-    simulator call per step.
+    simulator call per step, or in one compiled call for the whole rollout where
+    :func:`sb3_xdomain.envs.compiled.rollout` knows the simulator (the same trajectories, to rounding).
 
     Each policy draws its start states (from its own task) and noise from its own generator exactly as
     ``BatchedSampler.sample`` does, and the simulator is row-wise (bit-identical whatever the batch size and
@@ -147,9 +188,6 @@ def _sample_stacked(
     sampler = samplers[0]
     n_policies, n, horizon = len(weights), n_trajectories, sampler.horizon
     n_a, n_x = weights[0].shape
-    features = np.empty((n_policies, n, horizon, n_x))
-    actions = np.empty((n_policies, n, horizon, n_a))
-    rewards = np.empty((n_policies * n, horizon))
     starts, noises = [], []
     for policy_sampler, rng in zip(samplers, rngs):
         starts.append(policy_sampler.env.unwrapped.batch_reset(n, rng))
@@ -157,15 +195,24 @@ def _sample_stacked(
     observation = np.concatenate(starts)
     noise = np.concatenate(noises, axis=1)  # (horizon, n_policies * n, n_a)
     stacked = np.stack(weights)  # (n_policies, n_a, n_x)
-    for step in range(horizon):
-        x = policy_features(observation, sampler.use_bias).reshape(n_policies, n, n_x)
-        action = np.einsum("pnx,pax->pna", x, stacked).reshape(n_policies * n, n_a) + sigma * noise[step]
-        features[:, :, step] = x
-        actions[:, :, step] = action.reshape(n_policies, n, n_a)
-        observation, reward, terminated = system.batch_step(observation, action)
-        if np.any(terminated):  # the benchmark never terminates early; other envs take the general path
-            raise _NeedsGeneralPath
-        rewards[:, step] = reward
+    compiled = compiled_rollout(system, observation, noise, stacked, sigma, sampler.use_bias)
+    if compiled is not None:  # the kernels' domains never terminate early
+        features = compiled[0].reshape(n_policies, n, horizon, n_x)
+        actions = compiled[1].reshape(n_policies, n, horizon, n_a)
+        rewards = compiled[2]
+    else:
+        features = np.empty((n_policies, n, horizon, n_x))
+        actions = np.empty((n_policies, n, horizon, n_a))
+        rewards = np.empty((n_policies * n, horizon))
+        for step in range(horizon):
+            x = policy_features(observation, sampler.use_bias).reshape(n_policies, n, n_x)
+            action = np.einsum("pnx,pax->pna", x, stacked).reshape(n_policies * n, n_a) + sigma * noise[step]
+            features[:, :, step] = x
+            actions[:, :, step] = action.reshape(n_policies, n, n_a)
+            observation, reward, terminated = system.batch_step(observation, action)
+            if np.any(terminated):  # the benchmark never terminates early; other envs take the general path
+                raise _NeedsGeneralPath
+            rewards[:, step] = reward
     rewards_split = rewards.reshape(n_policies, n, horizon)
     batches = []
     for i in range(n_policies):
@@ -220,6 +267,19 @@ def policy_gradient_curves(
     :param seed: Seed of every curve's generator, or one per start.
     :return: ``(len(starts), n_iterations + 1)``.
     """
+    return _curves_and_weights(sampler, learner, starts, sigma, n_iterations, n_trajectories, seed)[0]
+
+
+def _curves_and_weights(
+    sampler: TrajectorySampler | Sequence[TrajectorySampler],
+    learner: BaseLearner,
+    starts: Sequence[np.ndarray],
+    sigma: float,
+    n_iterations: int,
+    n_trajectories: int,
+    seed: int | Sequence[int],
+) -> tuple[np.ndarray, list[np.ndarray]]:
+    """:func:`policy_gradient_curves`, and the weights each curve ended at (those of its last return)."""
     samplers = [sampler] * len(starts) if isinstance(sampler, TrajectorySampler) else list(sampler)
     seeds = [seed] * len(starts) if isinstance(seed, int | np.integer) else list(seed)
     if not len(samplers) == len(seeds) == len(starts):
@@ -227,9 +287,13 @@ def policy_gradient_curves(
     weights = [np.array(start, dtype=np.float64, copy=True) for start in starts]
     rngs = [np.random.default_rng(int(s)) for s in seeds]
     curves = np.empty((len(weights), n_iterations + 1))
+    # A learner that chooses its own rollouts (ARS) or learns σ (TrustRegionNAC) goes through its own sample and
+    # step, curve by curve; the classic ones (eNAC, REINFORCE: N trajectories around θ, fixed σ) are stacked.
+    plain = _is_plain(learner)
+    sigmas: list[Any] = [sigma] * len(weights)
     try:
         system = _stacked_system(samplers, n_trajectories)
-        stackable = len({w.shape for w in weights}) == 1
+        stackable = plain and len({w.shape for w in weights}) == 1
     except _NeedsGeneralPath:
         stackable = False
     for iteration in range(n_iterations + 1):
@@ -243,12 +307,25 @@ def policy_gradient_curves(
                     rng.bit_generator.state = state
                 stackable, batches = False, None
         if batches is None:
-            batches = [s.sample(w, sigma, n_trajectories, rng) for s, w, rng in zip(samplers, weights, rngs)]
+            batches = [learner.sample(s, w, sig, n_trajectories, rng)
+                       for s, w, sig, rng in zip(samplers, weights, sigmas, rngs, strict=True)]
         for i, batch in enumerate(batches):
             curves[i, iteration] = float(np.mean(batch.returns))
-            if iteration < n_iterations:
+            if iteration == n_iterations:
+                continue
+            if plain:
                 weights[i] = _policy_step(learner, weights[i], sigma, batch).reshape(weights[i].shape)
-    return curves
+                continue
+            result = learner.step(weights[i], sigmas[i], batch)
+            weights[i] = result.alpha.reshape(weights[i].shape)
+            if result.sigma is not None:
+                sigmas[i] = result.sigma
+    return curves, weights
+
+
+def _is_plain(learner: BaseLearner) -> bool:
+    """Whether the learner samples N trajectories around θ with the given σ and keeps σ (eNAC, REINFORCE)."""
+    return type(learner).sample is BaseLearner.sample and not getattr(learner, "learn_sigma", False)
 
 
 # ---------------------------------------------------------------------------------------------------- models
@@ -302,19 +379,29 @@ def learn_tasks_in_turn(model: CrossDomainPGELLA, tasks: Sequence[Task], rounds_
     return model.n_rounds - start
 
 
+def curve_seed(seed: int, position: int) -> int:
+    """The seed of every evaluation curve of the task at ``position`` in the suite (all methods share it)."""
+    return int(np.random.SeedSequence([seed, position, 7]).generate_state(1)[0])
+
+
 def _evaluate_tasks(
-    models: dict[str, CrossDomainPGELLA | None],
+    models: Mapping[str, Start],
     owner: CrossDomainPGELLA,
     tasks: Sequence[Task],
     protocol: Protocol,
     seed: int,
     on_task: Callable[[], None] | None = None,
+    unmet_starts: Mapping[str, np.ndarray] | None = None,
 ) -> np.ndarray:
     """
-    Curves ``(n_methods, n_tasks, n_iterations + 1)``; a method whose model is ``None`` starts from zeros.
+    Curves ``(n_methods, n_tasks, n_iterations + 1)``: a method whose start is a model starts from its θ_t, one whose
+    start is a mapping from the task's weights in it, one whose start is ``None`` from zeros.
 
     The curves of all tasks of a group (a domain) are sampled together; each task's curves use the seed of its
     position ``j`` in ``tasks``, so the numbers do not depend on the grouping.
+
+    :param unmet_starts: Where a model's curve starts on a task its lifelong run never met (only with a rounds cap):
+        the task's weights in it (``"authors"``: θ*, where its first round would have started), else zeros.
     """
     sigma = owner.policy.current_sigma
     learner = owner.base_learner
@@ -326,15 +413,18 @@ def _evaluate_tasks(
         samplers, starts, seeds = [], [], []
         for j in indices:
             task = tasks[j]
-            curve_seed = int(np.random.SeedSequence([seed, j, 7]).generate_state(1)[0])
-            for model in models.values():
-                if model is None or not model.knowledge.has_task(task.name):
+            for start in models.values():
+                if isinstance(start, CrossDomainPGELLA) and start.knowledge.has_task(task.name):
+                    starts.append(start.transferred_weights(task.name))
+                elif isinstance(start, Mapping):
+                    starts.append(np.asarray(start[task.name], dtype=np.float64))
+                elif start is not None and unmet_starts is not None:
+                    starts.append(np.asarray(unmet_starts[task.name], dtype=np.float64))
+                else:
                     # Standard PG, or a task the lifelong run never met (only with a rounds cap): the default start.
                     starts.append(np.zeros(owner._policy_shape(task)))
-                else:
-                    starts.append(model.transferred_weights(task.name))
                 samplers.append(owner._sampler(task))
-                seeds.append(curve_seed)
+                seeds.append(curve_seed(seed, j))
         curves = policy_gradient_curves(
             samplers, learner, starts, sigma, protocol.eval_iterations, protocol.n_trajectories, seeds
         )
@@ -343,6 +433,95 @@ def _evaluate_tasks(
             if on_task is not None:
                 on_task()
     return out
+
+
+# ---------------------------------------------------------------------------------------------------- authors
+def theta_star_seed(seed: int, position: int) -> int:
+    """The seed of the θ* pre-training of the task at ``position`` (apart from its evaluation curves' seed)."""
+    return int(np.random.SeedSequence([seed, position, 11]).generate_state(1)[0])
+
+
+def theta_star_pretraining(
+    owner: CrossDomainPGELLA,
+    tasks: Sequence[Task],
+    protocol: Protocol,
+    seed: int,
+    on_task: Callable[[], None] | None = None,
+) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """
+    θ* of every task: ``protocol.theta_star_iterations`` iterations of the curves' base learner (same step, same
+    σ, ``protocol.n_trajectories`` trajectories each) from zeros (or from U[0, 1), ``protocol.theta_star_start``),
+    as the authors' ``calcThetaStar.m`` trains every task before the lifelong phase. A domain's tasks are stepped
+    together, as the curves are.
+
+    :param owner: The model whose samplers, base learner and σ the curves use.
+    :return: ``({task: θ*}, curves (n_tasks, theta_star_iterations + 1))``; θ* is the weights of each curve's last
+        return.
+    """
+    n_iterations = protocol.theta_star_iterations
+    weights: dict[str, np.ndarray] = {}
+    curves = np.empty((len(tasks), n_iterations + 1))
+    groups: dict[str, list[int]] = {}
+    for j, task in enumerate(tasks):
+        groups.setdefault(task.group, []).append(j)
+    if protocol.theta_star_start == "uniform":
+        starts = _uniform_starts(owner, tasks, seed, 17)[0]
+    else:
+        starts = {task.name: np.zeros(owner._policy_shape(task)) for task in tasks}
+    for indices in groups.values():
+        group_curves, ends = _curves_and_weights(
+            [owner._sampler(tasks[j]) for j in indices], owner.base_learner,
+            [starts[tasks[j].name] for j in indices], owner.policy.current_sigma, n_iterations,
+            protocol.n_trajectories, [theta_star_seed(seed, j) for j in indices],
+        )
+        for position, j in enumerate(indices):
+            curves[j] = group_curves[position]
+            weights[tasks[j].name] = ends[position]
+            if on_task is not None:
+                on_task()
+    return weights, curves
+
+
+def authors_pg_starts(
+    owner: CrossDomainPGELLA, tasks: Sequence[Task], seed: int
+) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """
+    Standard PG's start in the authors' code (``constructPolicies.m``): θ ~ U[0, 1) for every entry, then
+    σ ~ U[0, 1) for every action, from a generator of the seed and the task's position.
+
+    The σ is only recorded: every curve follows the one base learner with the shared scalar σ (``common.sigma``),
+    as in the authors' ``testPGELLA.m`` all curves of a task explore with the same σ (see ``docs/protocols.md``).
+
+    :return: ``({task: θ}, {task: σ})``.
+    """
+    return _uniform_starts(owner, tasks, seed, 13)
+
+
+def _uniform_starts(
+    owner: CrossDomainPGELLA, tasks: Sequence[Task], seed: int, stream: int
+) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """``constructPolicies.m``'s θ ~ U[0, 1) per entry, then σ ~ U[0, 1) per action, for each task (``stream``
+    keeps the draws of standard PG and of the θ* start apart)."""
+    thetas, sigmas = {}, {}
+    for j, task in enumerate(tasks):
+        rng = np.random.default_rng(np.random.SeedSequence([seed, j, stream]))
+        thetas[task.name] = rng.random(owner._policy_shape(task))
+        sigmas[task.name] = rng.random(task.action_dim)
+    return thetas, sigmas
+
+
+def start_new_tasks_from(model: CrossDomainPGELLA, starts: Mapping[str, np.ndarray]) -> None:
+    """
+    Make the model's first round on each task of ``starts`` sample around and step at ``starts[task]`` instead of
+    zeros (the authors' ``learningTheta.m`` takes the lifelong step from θ*); later rounds on the task follow the
+    model's own ``rollout_from``. Through the model's ``initial_weights``.
+    """
+    model.initial_weights.update({name: np.array(w, dtype=np.float64) for name, w in starts.items()})
+
+
+def _jsonable(arrays: Mapping[str, np.ndarray]) -> dict[str, Any]:
+    """Arrays as nested lists (floats round-trip exactly through JSON)."""
+    return {name: np.asarray(value).tolist() for name, value in arrays.items()}
 
 
 def _check_shared_learner(models: Sequence[CrossDomainPGELLA]) -> None:
@@ -364,6 +543,13 @@ def _check_shared_learner(models: Sequence[CrossDomainPGELLA]) -> None:
 
 
 # ---------------------------------------------------------------------------------------------------- figure 2
+def scratch_owner(seed: int, hyperparams: dict[str, dict[str, Any]], protocol: Protocol) -> CrossDomainPGELLA:
+    """The untrained PG model whose tasks, samplers, base learner and σ the curves use."""
+    stream = make_suite_stream(suite_seed=seed, tasks_per_domain=protocol.tasks_per_domain, domains=protocol.domains,
+                               horizon=protocol.horizon)
+    return make_model("PG", stream, hyperparams, protocol, seed)
+
+
 def run_lifelong_seed(
     seed: int,
     hyperparams: dict[str, dict[str, Any]],
@@ -374,41 +560,61 @@ def run_lifelong_seed(
 ) -> SeedResult:
     """
     Figure 2 for one seed: lifelong learning of the suite by each method of ``methods``, then the curves of
-    every task from each method's θ_t and from scratch ("PG", always last).
+    every task from each method's θ_t and from standard PG's start ("PG", always last).
+
+    ``protocol.name == "paper"``: the lifelong rounds start from zeros, and so does PG. ``"authors"``: first θ* of
+    every task (:func:`theta_star_pretraining`), the lifelong rounds start from it, PG starts from U[0, 1)
+    (:func:`authors_pg_starts`), and the controls ``"PG-lifelong"`` and ``"ThetaStar"`` (the curve from θ*) are
+    always added.
 
     :param seed: Suite seed, order seed and the models' seed.
     :param hyperparams: Sections ``common``, ``CrossDomainPGELLA``, ``PGELLA``, ``PG``.
-    :param protocol: The protocol's sizes.
-    :param methods: The lifelong methods (the PG curve from scratch is always added).
+    :param protocol: The protocol and its sizes.
+    :param methods: The lifelong methods (the PG curve is always added).
     :param extra_pg_lifelong: Also train PG through the lifelong rounds and add a curve from its α_t
-        (``"PG-lifelong"``: the same data as the lifelong methods, no transfer).
-    :param on_task: Called after each task's curves (progress).
-    :return: The curves and the rounds each method took.
+        (``"PG-lifelong"``: the same data as the lifelong methods, no transfer; always with ``"authors"``).
+    :param on_task: Called after each task's curves, and after each task's θ* (progress).
+    :return: The curves, the rounds each method took, and (``"authors"``) the starts in ``extras``.
     """
     start_time = time.perf_counter()
-    models: dict[str, CrossDomainPGELLA | None] = {}
+    authors = protocol.name == "authors"
+    models: dict[str, Start] = {}
     rounds: dict[str, int] = {}
-    trained = list(methods) + (["PG"] if extra_pg_lifelong else [])
+    extras: dict[str, Any] = {}
+    theta_star: dict[str, np.ndarray] = {}
+    owner: CrossDomainPGELLA | None = None
+    if authors:  # θ* comes first: the lifelong rounds start from it
+        owner = scratch_owner(seed, hyperparams, protocol)
+        assert owner.task_stream is not None
+        theta_star, pretraining = theta_star_pretraining(owner, list(owner.task_stream.tasks), protocol, seed, on_task)
+        extras["theta_star"] = _jsonable(theta_star)
+        extras["theta_star_curves"] = {name: row.tolist() for name, row in zip(theta_star, pretraining)}
+    trained = list(methods) + (["PG"] if extra_pg_lifelong or authors else [])
     for method in trained:
         stream = make_suite_stream(
             suite_seed=seed, tasks_per_domain=protocol.tasks_per_domain, domains=protocol.domains,
             order="random", order_seed=seed, horizon=protocol.horizon,
         )
         model = make_model(method, stream, hyperparams, protocol, seed)
+        if authors:
+            start_new_tasks_from(model, theta_star)
         rounds[method] = learn_until_all_seen(model, protocol)
         models["PG-lifelong" if method == "PG" else method] = model
-    scratch_owner = make_model(
-        "PG",
-        make_suite_stream(suite_seed=seed, tasks_per_domain=protocol.tasks_per_domain, domains=protocol.domains,
-                          horizon=protocol.horizon),
-        hyperparams, protocol, seed,
-    )
-    models["PG"] = None
-    owners = [m for m in models.values() if m is not None] + [scratch_owner]
-    _check_shared_learner(owners)
-    assert scratch_owner.task_stream is not None
-    tasks = list(scratch_owner.task_stream.tasks)
-    curves = _evaluate_tasks(models, scratch_owner, tasks, protocol, seed, on_task)
+    if owner is None:
+        owner = scratch_owner(seed, hyperparams, protocol)
+    assert owner.task_stream is not None
+    tasks = list(owner.task_stream.tasks)
+    if authors:
+        pg_starts, pg_sigmas = authors_pg_starts(owner, tasks, seed)
+        models["ThetaStar"] = theta_star
+        models["PG"] = pg_starts
+        extras["pg_start"] = _jsonable(pg_starts)
+        extras["pg_sigma_drawn"] = _jsonable(pg_sigmas)
+    else:
+        models["PG"] = None
+    _check_shared_learner([m for m in models.values() if isinstance(m, CrossDomainPGELLA)] + [owner])
+    curves = _evaluate_tasks(models, owner, tasks, protocol, seed, on_task,
+                             unmet_starts=theta_star if authors else None)
     return SeedResult(
         curves=curves,
         methods=list(models),
@@ -416,6 +622,7 @@ def run_lifelong_seed(
         domains=[task.group for task in tasks],
         rounds=rounds,
         wall_time=time.perf_counter() - start_time,
+        extras=extras,
     )
 
 
@@ -437,6 +644,8 @@ def run_novel_domain_seed(
     """
     from sb3_xdomain.envs import make_paper_suite
 
+    if protocol.name != "paper":
+        raise NotImplementedError(f"Figure 3 runs only the paper's protocol, not {protocol.name!r}.")
     start_time = time.perf_counter()
     others = tuple(d for d in protocol.domains if d != protocol.novel_domain)
     novel_specs = make_paper_suite(seed=seed, tasks_per_domain=protocol.tasks_per_domain,

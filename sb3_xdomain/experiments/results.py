@@ -38,6 +38,20 @@ PAPER_CURVES: dict[tuple[int, str], dict[str, tuple[float, float]]] = {
     (3, "HC"): {"CrossDomainPGELLA": (-438, -365), "PGELLA": (-478, -375), "PG": (-500, -378)},
 }
 
+#: Standard PG's start, the baseline of the jumpstart, in each protocol (``Protocol.name``).
+PG_START: dict[str, str] = {
+    "paper": "standard PG from theta = 0",
+    "authors": "standard PG from theta ~ U[0, 1) (the authors' constructPolicies.m)",
+}
+
+#: The methods of the jumpstart table and their names in it, in order (the controls last).
+JUMPSTART_NAMES: dict[str, str] = {
+    "PGELLA": "PG-ELLA",
+    "CrossDomainPGELLA": "Cross-Domain",
+    "PG-lifelong": "PG (lifelong α_t)",
+    "ThetaStar": "θ* alone",
+}
+
 #: Iterations of the area under the curve of Figure 3 (the paper's "first 50 iterations").
 AUC_ITERATIONS = 50
 
@@ -191,18 +205,21 @@ def summary_markdown(
     fig2: dict[str, dict[str, np.ndarray]] | None,
     fig3: dict[str, dict[str, np.ndarray]] | None,
     novel_rounds: int = 1,
+    protocol: str = "paper",
 ) -> str:
     """
     The tables of the report: jumpstart beside the paper's, curves start → end, areas under the curves.
 
     :param novel_rounds: Rounds of each novel task before Figure 3's curves (adds PG shifted by as many iterations).
+    :param protocol: Figure 2's protocol (``"paper"`` or ``"authors"``): named in the headings, with its PG start.
     """
     lines: list[str] = []
     if fig2:
         n = next(iter(next(iter(fig2.values())).values())).shape[0]
-        shown = [m for m in ("PGELLA", "CrossDomainPGELLA", "PG-lifelong") if any(m in v for v in fig2.values())]
-        names = {"PGELLA": "PG-ELLA", "CrossDomainPGELLA": "Cross-Domain", "PG-lifelong": "PG (lifelong α_t)"}
-        lines += [f"## Figure 2: jumpstart over PG ({n} seeds, mean [95 % t-CI])", "",
+        shown = [m for m in JUMPSTART_NAMES if any(m in v for v in fig2.values())]
+        names = JUMPSTART_NAMES
+        lines += [f"## Figure 2, {protocol} protocol: jumpstart over PG ({n} seeds, mean [95 % t-CI])", "",
+                  f"Baseline: {PG_START.get(protocol, protocol)}; see docs/protocols.md.", "",
                   "| domain | " + " | ".join(names[m] for m in shown)
                   + " | Cross-Domain − PG-ELLA (paired) | paper PG-ELLA / Cross-Domain |",
                   "|---|" + "---|" * (len(shown) + 2)]

@@ -1,0 +1,710 @@
+"""
+The lifelong learner against what a user would pick instead, on each task, at the same environment steps.
+
+    python -m sb3_xdomain.experiments.compare --seeds 30 --jobs 2 --out results/compare
+    python -m sb3_xdomain.experiments.compare --seeds 2 --max-steps 30000 --methods PPO-MLP ARS --out /tmp/compare
+
+For each seed s (``--seed-offset`` … ``--seed-offset + --seeds − 1``) and each of the first ``--tasks-per-domain``
+tasks of each domain of the suite ``make_suite_stream(suite_seed=s, order_seed=s)``:
+
+- ``"CrossDomainPGELLA"`` learns the whole suite as in Figure 2 (``hyperparams/reproduce.yml``, or
+  ``--hyperparams`` changed with ``--set SECTION.KEY=VALUE``; lifelong rounds until every task was seen). The
+  task's **budget** is the environment steps it got: its visits × N × M. After the lifelong phase it goes on
+  learning the task alone with its base learner (eNAC from θ_t, N trajectories an iteration: Figure 2's curve);
+- ``"PPO-MLP"``: SB3's ``PPO("MlpPolicy")`` (defaults, 64-64) and ``"PPO-linear"`` (``net_arch=[]``, a linear
+  Gaussian policy and value function) learn the task alone, on a ``VecNormalize`` env (as rl-zoo3 does for
+  continuous control; the returns span −10 … −10⁵);
+- ``"ARS"``: sb3-contrib's ``ARS("LinearPolicy")`` with its defaults learns the task alone.
+
+Every method's policy is evaluated on the same 100 fixed start states of the task (:func:`batch_return`, the raw
+rewards), with the **mean action** (``mean_action``) and with the **stochastic policy** (``stochastic``: the
+Gaussian the method explores with, its noise drawn from a fixed seed; ARS's policy is deterministic, so both are
+the same). The baselines are evaluated after every update (PPO: 2048 steps, ARS: 16 episodes); their value "at
+the budget" is their last evaluation at or before it (the policy they had when they had spent it). Every history
+runs to ``max(--max-steps, budget)`` and gives the steps each method needs to first reach each other method's
+return at the budget (``inf``: never within it). The lifelong learner's steps count the task's own samples only
+(its history: the zero policy at 0, θ_t after each visit, θ_t at the end of the lifelong phase at the budget,
+then the eNAC iterations).
+
+Writes to ``OUT`` (``docs/compare.md`` describes them):
+
+- ``compare.csv`` — ``domain, method, steps, return_mean, ci_low, ci_high, n_seeds``: the mean-action return at
+  the budget (each seed's mean over its tasks; mean and 95 % Student-t interval over seeds), ``steps`` the mean
+  budget; ``compare_stochastic.csv`` — the same with the stochastic policy;
+- ``steps_to_reach.csv`` — ``domain, method, target_method, median_steps, n_reached, n_seeds``: the steps
+  ``method`` needs to reach ``target_method``'s mean-action return at the budget (median over the seeds' tasks;
+  ``n_reached`` of them reached it); ``steps_to_reach_stochastic.csv`` — the same with the stochastic policies;
+- ``paired.csv`` — ``domain, comparison, mode, mean, ci_low, ci_high, n_seeds``: CrossDomainPGELLA − method at
+  the budget, paired on the same seed and task;
+- ``histories.csv`` (every evaluation), ``compare.md`` (the tables) and ``run.json`` (settings, versions, seeds,
+  wall time).
+
+Seeds and methods run in ``--jobs`` processes; each finished lifelong seed is cached in
+``OUT/seeds/compare_lifelong_<s>.json`` and each baseline in ``OUT/seeds/compare_<method>_<s>.json``, with a
+fingerprint of what it ran with, so a re-run redoes nothing and an interrupted run continues where it stopped.
+A baseline's fingerprint holds its tasks and steps, not the lifelong learner's hyperparameters: a new
+``reproduce.yml`` reruns the lifelong learner only (the budgets depend on the task order alone, and a baseline's
+steps are ``max(--max-steps, budget)``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures
+import json
+import multiprocessing
+import pathlib
+import platform
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from importlib import metadata
+from typing import Any
+
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback
+
+from sb3_xdomain.common.callbacks import StopTrainingWhenAllTasksSeen
+from sb3_xdomain.common.sampling import policy_features
+from sb3_xdomain.experiments.config import (
+    apply_overrides,
+    default_hyperparams_path,
+    fingerprint,
+    hyperparams_of,
+    load_config,
+    make_protocol,
+)
+from sb3_xdomain.experiments.protocol import Protocol, make_model
+from sb3_xdomain.experiments.results import t_interval, write_csv_atomic, write_text_atomic
+
+#: The lifelong learner; it always runs (its lifelong phase sets the budgets).
+LIFELONG = "CrossDomainPGELLA"
+#: The methods that learn each task alone, and their settings (PPO: ``policy_kwargs``).
+BASELINES: dict[str, dict[str, Any]] = {"PPO-MLP": {}, "PPO-linear": {"net_arch": []}, "ARS": {}}
+METHODS: tuple[str, ...] = (LIFELONG, *BASELINES)
+#: How each policy is evaluated: its mean action, and a draw from the policy it explores with.
+MODES: tuple[str, ...] = ("mean_action", "stochastic")
+#: Start states of every evaluation (seed of their generator), and the seed of the stochastic policies' noise.
+N_EVAL, EVAL_SEED, NOISE_SEED = 100, 12345, 54321
+PACKAGES = ("sb3-xdomain", "stable-baselines3", "sb3-contrib", "gymnasium", "numpy", "scipy", "torch")
+#: Changes when what a cached result holds changes.
+CACHE_VERSION = 1
+
+COMPARE_HEADER = ("domain", "method", "steps", "return_mean", "ci_low", "ci_high", "n_seeds")
+STEPS_HEADER = ("domain", "method", "target_method", "median_steps", "n_reached", "n_seeds")
+PAIRED_HEADER = ("domain", "comparison", "mode", "mean", "ci_low", "ci_high", "n_seeds")
+HISTORY_HEADER = ("seed", "domain", "task", "method", "steps", "return_mean_action", "return_stochastic")
+
+#: ``act(observations, rng)``: the mean actions with ``rng=None``, else a draw of the stochastic policy.
+Actor = Callable[[np.ndarray, "np.random.Generator | None"], np.ndarray]
+
+
+# ---------------------------------------------------------------------------------------------------- evaluation
+def batch_return(env: Any, act: Callable[[np.ndarray], np.ndarray], n: int = N_EVAL, seed: int = EVAL_SEED) -> float:
+    """Mean return of ``act(observations) -> actions`` over ``n`` fixed start states (batched simulator)."""
+    system = env.unwrapped
+    observation = system.batch_reset(n, np.random.default_rng(seed))
+    total = np.zeros(n)
+    for _ in range(system.horizon):
+        observation, reward, _ = system.batch_step(observation, act(observation))
+        total += reward
+    return float(total.mean())
+
+
+def evaluate(env: Any, act: Actor) -> tuple[float, float]:
+    """
+    The return of a policy on the :data:`N_EVAL` fixed start states, with its mean action and stochastically.
+
+    :param env: The task's env (its batched simulator is used; its state is not touched).
+    :param act: The policy (see :data:`Actor`). The stochastic rollout gets a generator seeded with
+        :data:`NOISE_SEED`, and torch's generator is seeded alike (and restored afterwards).
+    :return: ``(mean-action return, stochastic return)``.
+    """
+    import torch as th
+
+    mean_action = batch_return(env, lambda x: act(x, None))
+    rng = np.random.default_rng(NOISE_SEED)
+    with th.random.fork_rng(devices=[]):
+        th.manual_seed(NOISE_SEED)
+        stochastic = batch_return(env, lambda x: act(x, rng))
+    return mean_action, stochastic
+
+
+def linear_actor(theta: np.ndarray, sigma: float, use_bias: bool = False) -> Actor:
+    """The linear Gaussian policy ``a ~ N(Θ x, σ² I)`` of the lifelong learner."""
+
+    def act(observation: np.ndarray, rng: np.random.Generator | None) -> np.ndarray:
+        mean = policy_features(observation, use_bias) @ theta.T
+        return mean if rng is None else mean + sigma * rng.standard_normal(mean.shape)
+
+    return act
+
+
+def value_at(history: Sequence[Sequence[float]], steps: float, column: int = 1) -> float:
+    """The last evaluation at or before ``steps`` (the policy the method had then); ``history`` is sorted."""
+    value = float("nan")
+    for row in history:
+        if row[0] > steps:
+            break
+        value = float(row[column])
+    return value
+
+
+def steps_to_reach(history: Sequence[Sequence[float]], target: float, limit: float, column: int = 1) -> float:
+    """The first evaluation's steps (at most ``limit``) whose return is at least ``target``; ``inf`` if none."""
+    for row in history:
+        if row[0] > limit:
+            break
+        if row[column] >= target:
+            return float(row[0])
+    return float("inf")
+
+
+# ---------------------------------------------------------------------------------------------------- the runs
+def suite_specs(seed: int, protocol: Protocol) -> list[Any]:
+    """The seed's task specs with the protocol's horizon (each builds a fresh env of its task)."""
+    from sb3_xdomain.envs import make_paper_suite
+
+    specs = make_paper_suite(seed=seed, tasks_per_domain=protocol.tasks_per_domain, domains=protocol.domains)
+    return [type(s)(s.name, s.domain, s.env_id, {**s.kwargs, "horizon": protocol.horizon}) for s in specs]
+
+
+def compared_tasks(protocol: Protocol, tasks_per_domain: int) -> list[str]:
+    """The names of the compared tasks: the first ``tasks_per_domain`` of each domain."""
+    if not 1 <= tasks_per_domain <= protocol.tasks_per_domain:
+        raise ValueError(f"--tasks-per-domain must be in 1 … {protocol.tasks_per_domain} (the suite's tasks per "
+                         f"domain), got {tasks_per_domain}.")
+    return [f"{domain}-{i}" for domain in protocol.domains for i in range(tasks_per_domain)]
+
+
+class _VisitRecorder(BaseCallback):
+    """After each round on a watched task (and the knowledge-base update), evaluates its θ_t."""
+
+    def __init__(self, envs: dict[str, Any], round_steps: int) -> None:
+        super().__init__()
+        self.envs, self.round_steps = envs, round_steps
+        self.history: dict[str, list[list[float]]] = {name: [] for name in envs}
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_rollout_end(self) -> None:
+        name = self.model._last_round["task"]  # type: ignore[attr-defined]
+        if name in self.envs:
+            model = self.model
+            actor = linear_actor(model.transferred_weights(name), model.policy.current_sigma, model.policy.use_bias)
+            steps = model.knowledge.visits[name] * self.round_steps  # type: ignore[attr-defined]
+            self.history[name].append([steps, *evaluate(self.envs[name], actor)])
+
+
+def run_lifelong(seed: int, config: dict[str, Any], tasks_per_domain: int, max_steps: int) -> dict[str, Any]:
+    """
+    CrossDomainPGELLA on the seed's suite (Figure 2's lifelong phase), then eNAC from θ_t on each compared task.
+
+    :param seed: Suite seed, order seed and the model's seed.
+    :param config: The hyperparameter file's content (with the overrides).
+    :param tasks_per_domain: Compared tasks of each domain.
+    :param max_steps: Each task's history runs to ``max(max_steps, budget)`` steps.
+    :return: JSON-serialisable: per compared task its budget, visits and history ``[[steps, mean-action return,
+        stochastic return], ...]``, and the seed's rounds and wall time.
+    """
+    from sb3_xdomain.common.suites import make_suite_stream
+
+    _limit_threads()
+    start = time.perf_counter()
+    protocol = make_protocol(config)
+    stream = make_suite_stream(suite_seed=seed, tasks_per_domain=protocol.tasks_per_domain,
+                               domains=protocol.domains, order="random", order_seed=seed, horizon=protocol.horizon)
+    model = make_model(LIFELONG, stream, hyperparams_of(config), protocol, seed)
+    names = compared_tasks(protocol, tasks_per_domain)
+    round_steps = protocol.n_trajectories * protocol.horizon
+    recorder = _VisitRecorder({name: stream.task(name).env for name in names}, round_steps)
+    # learn_until_all_seen, with the recorder (it only reads the model, with its own generators)
+    rounds = model.n_rounds
+    model.learn(total_timesteps=protocol.max_rounds * round_steps,
+                callback=[StopTrainingWhenAllTasksSeen(), recorder], reset_num_timesteps=False)
+    rounds = model.n_rounds - rounds
+    sigma, use_bias, learner = model.policy.current_sigma, model.policy.use_bias, model.base_learner
+    tasks = []
+    for position, name in enumerate(names):
+        task = stream.task(name)
+        visits = int(model.knowledge.visits.get(name, 0))
+        budget = visits * round_steps
+        zeros = np.zeros(model._policy_shape(task))
+        history = [[0, *evaluate(task.env, linear_actor(zeros, sigma, use_bias))]]
+        history += [row for row in recorder.history[name] if row[0] < budget]
+        weights = model.transferred_weights(name) if visits else zeros
+        history.append([budget, *evaluate(task.env, linear_actor(weights, sigma, use_bias))])
+        sampler = model._sampler(task)
+        rng = np.random.default_rng(np.random.SeedSequence([seed, position, 13]))
+        steps = budget
+        while steps < max(max_steps, budget):
+            batch = sampler.sample(weights, sigma, protocol.n_trajectories, rng)
+            weights = np.asarray(learner.step(weights, sigma, batch).alpha).reshape(weights.shape)
+            steps += round_steps
+            history.append([steps, *evaluate(task.env, linear_actor(weights, sigma, use_bias))])
+        tasks.append({"task": name, "domain": task.group, "visits": visits, "budget": budget, "history": history})
+    wall = time.perf_counter() - start
+    print(f"seed {seed} {LIFELONG}: {rounds} lifelong rounds and the compared tasks' histories in {wall:.0f} s",
+          file=sys.stderr, flush=True)
+    return {"seed": seed, "tasks": tasks, "rounds": rounds, "wall_time": wall}
+
+
+def _ppo_history(method: str, spec: Any, total: int, seed: int) -> list[list[float]]:
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    venv = VecNormalize(DummyVecEnv([spec.make]), norm_obs=True, norm_reward=True)
+    venv.seed(seed)
+    model = PPO("MlpPolicy", venv, policy_kwargs=dict(BASELINES[method]), seed=seed, device="cpu", verbose=0)
+    eval_env = spec.make()
+
+    def act(observation: np.ndarray, rng: np.random.Generator | None) -> np.ndarray:
+        obs = venv.normalize_obs(observation).astype(np.float32)
+        action, _ = model.predict(obs, deterministic=rng is None)
+        return np.asarray(action, dtype=np.float64)
+
+    history = [[0, *evaluate(eval_env, act)]]
+    while model.num_timesteps < total:
+        model.learn(model.n_steps, reset_num_timesteps=False)
+        history.append([int(model.num_timesteps), *evaluate(eval_env, act)])
+    eval_env.close()
+    venv.close()
+    return history
+
+
+def _ars_history(spec: Any, total: int, seed: int) -> list[list[float]]:
+    from sb3_contrib import ARS
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    venv = DummyVecEnv([spec.make])
+    venv.seed(seed)
+    model = ARS("LinearPolicy", venv, seed=seed, device="cpu", verbose=0)
+    eval_env = spec.make()
+
+    def act(observation: np.ndarray, rng: np.random.Generator | None) -> np.ndarray:
+        # ARS's policy is deterministic: the stochastic evaluation is the mean action's.
+        action, _ = model.predict(observation.astype(np.float32), deterministic=True)
+        return np.asarray(action, dtype=np.float64)
+
+    history = [[0, *evaluate(eval_env, act)]]
+    while model.num_timesteps < total:
+        model.learn(1, reset_num_timesteps=False)  # one update: 2 n_delta episodes
+        history.append([int(model.num_timesteps), *evaluate(eval_env, act)])
+    eval_env.close()
+    venv.close()
+    return history
+
+
+def run_baseline(method: str, seed: int, protocol: dict[str, Any], task_steps: dict[str, int]) -> dict[str, Any]:
+    """
+    One baseline on each compared task of the seed's suite, alone, evaluated after every update.
+
+    :param method: A key of :data:`BASELINES`.
+    :param seed: The suite's seed and the method's.
+    :param protocol: :meth:`Protocol.as_dict` (the suite: domains, tasks per domain, horizon).
+    :param task_steps: Steps to learn each task for (its history ends at the first update at or past them).
+    :return: JSON-serialisable: per task its history ``[[steps, mean-action return, stochastic return], ...]``.
+    """
+    _limit_threads()
+    start = time.perf_counter()
+    specs = {spec.name: spec for spec in suite_specs(seed, Protocol(**{**protocol,
+                                                                       "domains": tuple(protocol["domains"])}))}
+    tasks = []
+    for name, total in task_steps.items():
+        tic = time.perf_counter()
+        if method == "ARS":
+            history = _ars_history(specs[name], total, seed)
+        else:
+            history = _ppo_history(method, specs[name], total, seed)
+        wall = time.perf_counter() - tic
+        print(f"seed {seed} {name} {method}: {history[-1][0]} steps in {wall:.0f} s", file=sys.stderr, flush=True)
+        tasks.append({"task": name, "domain": specs[name].domain, "history": history, "wall_time": wall})
+    return {"seed": seed, "method": method, "tasks": tasks, "wall_time": time.perf_counter() - start}
+
+
+# ---------------------------------------------------------------------------------------------------- cache
+def _cache_file(out: pathlib.Path, seed: int, method: str) -> pathlib.Path:
+    return out / "seeds" / (f"compare_lifelong_{seed}.json" if method == LIFELONG else f"compare_{method}_{seed}.json")
+
+
+def _load(path: pathlib.Path, key: str) -> dict[str, Any] | None:
+    """A cached result computed with the fingerprint ``key`` (else ``None``: it is redone)."""
+    try:
+        stored = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+    return stored["result"] if stored.get("fingerprint") == key else None
+
+
+def _save(path: pathlib.Path, key: str, settings: dict[str, Any], result: dict[str, Any]) -> dict[str, Any]:
+    """Cache a result (atomically); returns it as it will be read back."""
+    text = json.dumps({"fingerprint": key, "settings": settings, "result": result})
+    write_text_atomic(path, text)
+    return json.loads(text)["result"]
+
+
+def _lifelong_settings(seed: int, config: dict[str, Any], tasks_per_domain: int, max_steps: int) -> dict[str, Any]:
+    return {"version": CACHE_VERSION, "method": LIFELONG, "seed": seed, "hyperparams": hyperparams_of(config),
+            "protocol": make_protocol(config).as_dict(), "tasks_per_domain": tasks_per_domain,
+            "max_steps": max_steps, "evaluation": [N_EVAL, EVAL_SEED, NOISE_SEED]}
+
+
+def _baseline_settings(method: str, seed: int, protocol: Protocol, task_steps: dict[str, int]) -> dict[str, Any]:
+    specs = {spec.name: spec for spec in suite_specs(seed, protocol)}
+    return {"version": CACHE_VERSION, "method": method, "settings": BASELINES[method], "seed": seed,
+            "tasks": {name: [specs[name].env_id, specs[name].kwargs, steps] for name, steps in task_steps.items()},
+            "evaluation": [N_EVAL, EVAL_SEED, NOISE_SEED]}
+
+
+def _task_steps(lifelong: dict[str, Any], max_steps: int) -> dict[str, int]:
+    return {task["task"]: max(max_steps, int(task["budget"])) for task in lifelong["tasks"]}
+
+
+# ---------------------------------------------------------------------------------------------------- main
+@dataclass
+class Comparison:
+    """
+    What a run of the command computed (or read from its cache).
+
+    :param seeds: The seeds.
+    :param methods: The methods reported, in order.
+    :param lifelong: Per seed, :func:`run_lifelong`'s result.
+    :param baselines: Per (seed, method), :func:`run_baseline`'s result.
+    :param computed: The runs computed by this invocation (``"<method>_<seed>"``); ``reused``: read from the cache.
+    """
+
+    seeds: list[int]
+    methods: list[str]
+    lifelong: dict[int, dict[str, Any]] = field(default_factory=dict)
+    baselines: dict[tuple[int, str], dict[str, Any]] = field(default_factory=dict)
+    computed: list[str] = field(default_factory=list)
+    reused: list[str] = field(default_factory=list)
+
+    def records(self) -> list[dict[str, Any]]:
+        """One record per seed, task and method: its budget, its history and its returns at the budget."""
+        out = []
+        for seed in self.seeds:
+            lifelong = {task["task"]: task for task in self.lifelong[seed]["tasks"]}
+            for method in self.methods:
+                tasks = lifelong.values() if method == LIFELONG else self.baselines[seed, method]["tasks"]
+                for task in tasks:
+                    budget = int(lifelong[task["task"]]["budget"])
+                    history = task["history"]
+                    out.append({"seed": seed, "domain": task["domain"], "task": task["task"], "method": method,
+                                "budget": budget, "history": history,
+                                **{mode: value_at(history, budget, 1 + m) for m, mode in enumerate(MODES)}})
+        return out
+
+
+def make_parser(prog: str = "python -m sb3_xdomain.experiments.compare") -> argparse.ArgumentParser:
+    """The command's flags (``prog``: the name its help shows)."""
+    parser = argparse.ArgumentParser(prog=prog, description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--seeds", type=int, default=3, help="Number of seeds (suite, order and learners' seeds).")
+    parser.add_argument("--seed-offset", type=int, default=0, help="First seed.")
+    parser.add_argument("--jobs", type=int, default=1, help="Worker processes (seeds and methods run in parallel).")
+    parser.add_argument("--out", required=True, help="Output folder.")
+    parser.add_argument("--hyperparams", default=None,
+                        help=f"Hyperparameter yaml (default: the packaged {default_hyperparams_path().name}).")
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                        help="Override a hyperparameter, as in reproduce (e.g. common.learning_rate=0.05).")
+    parser.add_argument("--methods", nargs="+", choices=METHODS, default=list(METHODS),
+                        help="The methods to compare (CrossDomainPGELLA always runs: it sets the budgets).")
+    parser.add_argument("--tasks-per-domain", type=int, default=1, help="Compared tasks of each domain (the first).")
+    parser.add_argument("--max-steps", type=int, default=100_000,
+                        help="Steps of every method's history on a task (at least the task's budget).")
+    parser.add_argument("--domains", nargs="+", default=None, help="Shorten the protocol (tests): these domains.")
+    parser.add_argument("--n-trajectories", type=int, default=None, help="Shorten the protocol (tests): N.")
+    return parser
+
+
+def run(args: argparse.Namespace) -> Comparison:
+    """Compute (or read from ``OUT/seeds``) every run the arguments ask for, then write the outputs."""
+    start = time.perf_counter()
+    out = pathlib.Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    config = apply_overrides(load_config(args.hyperparams), args.overrides)
+    for key, value in (("domains", args.domains), ("n_trajectories", args.n_trajectories)):
+        if value is not None:
+            config["protocol"][key] = value
+    protocol = make_protocol(config)
+    compared_tasks(protocol, args.tasks_per_domain)  # check the flag before any work
+    if getattr(protocol, "name", "paper") != "paper":
+        print(f"Warning: the hyperparameters ask for the {protocol.name!r} protocol; compare runs the paper's "
+              "lifelong phase (no pre-training, whose steps the budgets would have to count).", file=sys.stderr)
+    seeds = list(range(args.seed_offset, args.seed_offset + args.seeds))
+    methods = [m for m in METHODS if m == LIFELONG or m in args.methods]
+    baselines = [m for m in methods if m != LIFELONG]
+    result = Comparison(seeds=seeds, methods=methods)
+
+    def lifelong_key(seed: int) -> tuple[str, dict[str, Any]]:
+        settings = _lifelong_settings(seed, config, args.tasks_per_domain, args.max_steps)
+        return fingerprint(settings), settings
+
+    def baseline_key(seed: int, method: str) -> tuple[str, dict[str, Any]]:
+        settings = _baseline_settings(method, seed, protocol, _task_steps(result.lifelong[seed], args.max_steps))
+        return fingerprint(settings), settings
+
+    def lifelong_done(seed: int, value: dict[str, Any] | None = None) -> list[tuple[int, str]]:
+        """Keep a lifelong seed; returns the baselines of it still to run."""
+        key, settings = lifelong_key(seed)
+        if value is None:
+            value = _load(_cache_file(out, seed, LIFELONG), key)
+            if value is None:
+                return []
+            result.reused.append(f"{LIFELONG}_{seed}")
+        else:
+            value = _save(_cache_file(out, seed, LIFELONG), key, settings, value)
+            result.computed.append(f"{LIFELONG}_{seed}")
+        result.lifelong[seed] = value
+        todo = []
+        for method in baselines:
+            cached = _load(_cache_file(out, seed, method), baseline_key(seed, method)[0])
+            if cached is None:
+                todo.append((seed, method))
+            else:
+                result.baselines[seed, method] = cached
+                result.reused.append(f"{method}_{seed}")
+        return todo
+
+    def baseline_done(seed: int, method: str, value: dict[str, Any]) -> None:
+        key, settings = baseline_key(seed, method)
+        result.baselines[seed, method] = _save(_cache_file(out, seed, method), key, settings, value)
+        result.computed.append(f"{method}_{seed}")
+
+    def baseline_job(seed: int, method: str) -> tuple[Any, ...]:
+        return run_baseline, method, seed, protocol.as_dict(), _task_steps(result.lifelong[seed], args.max_steps)
+
+    ready = [job for seed in seeds for job in lifelong_done(seed)]
+    missing = [seed for seed in seeds if seed not in result.lifelong]
+    if result.reused:
+        n_seeds = sum(name.startswith(LIFELONG) for name in result.reused)
+        print(f"Reusing {n_seeds} cached seed(s) and {len(result.reused) - n_seeds} cached (seed, method) run(s) "
+              f"from {out / 'seeds'}.", file=sys.stderr, flush=True)
+    if args.jobs <= 1:
+        for seed, method in ready:
+            baseline_done(seed, method, run_baseline(*baseline_job(seed, method)[1:]))
+        for seed in missing:
+            for seed_, method in lifelong_done(seed, run_lifelong(seed, config, args.tasks_per_domain,
+                                                                  args.max_steps)):
+                baseline_done(seed_, method, run_baseline(*baseline_job(seed_, method)[1:]))
+    else:
+        context = multiprocessing.get_context("spawn")
+        with concurrent.futures.ProcessPoolExecutor(args.jobs, mp_context=context) as pool:
+            futures: dict[concurrent.futures.Future, tuple[int, str]] = {}
+            for seed in missing:
+                futures[pool.submit(run_lifelong, seed, config, args.tasks_per_domain, args.max_steps)] = (seed,
+                                                                                                           LIFELONG)
+            for seed, method in ready:
+                function, *arguments = baseline_job(seed, method)
+                futures[pool.submit(function, *arguments)] = (seed, method)
+            try:
+                while futures:
+                    done, _ = concurrent.futures.wait(futures, return_when=concurrent.futures.FIRST_COMPLETED)
+                    for future in done:
+                        seed, method = futures.pop(future)
+                        if method != LIFELONG:
+                            baseline_done(seed, method, future.result())
+                            continue
+                        for seed_, method_ in lifelong_done(seed, future.result()):
+                            function, *arguments = baseline_job(seed_, method_)
+                            futures[pool.submit(function, *arguments)] = (seed_, method_)
+            except BaseException:
+                for future in futures:
+                    future.cancel()
+                raise
+    compute_time = time.perf_counter() - start
+    write_outputs(out, result, args.max_steps)
+    info = {
+        "arguments": vars(args),
+        "seeds": seeds,
+        "methods": methods,
+        "tasks": compared_tasks(protocol, args.tasks_per_domain),
+        "hyperparams_file": str(args.hyperparams or default_hyperparams_path()),
+        "hyperparams": hyperparams_of(config),
+        "protocol": protocol.as_dict(),
+        "baselines": BASELINES,
+        "evaluation": {"start_states": N_EVAL, "start_seed": EVAL_SEED, "noise_seed": NOISE_SEED, "modes": MODES},
+        "confidence_interval": "95 % Student-t interval over seeds (mean ± t_{0.975,n-1} sd/sqrt(n))",
+        "versions": _versions(),
+        "machine": {"cpus": multiprocessing.cpu_count(), "platform": platform.platform()},
+        "computed": result.computed,
+        "reused": result.reused,
+        "run_wall_time_s": {f"{LIFELONG}_{s}": v["wall_time"] for s, v in result.lifelong.items()}
+        | {f"{m}_{s}": v["wall_time"] for (s, m), v in result.baselines.items()},
+        "compute_time_s": compute_time,
+        "wall_time_s": time.perf_counter() - start,
+    }
+    try:
+        from sb3_xdomain.experiments.reproduce import git_revision
+
+        info["git"] = git_revision()
+    except Exception:  # pragma: no cover - informative only
+        pass
+    write_text_atomic(out / "run.json", json.dumps(info, indent=2, default=str))
+    return result
+
+
+def _versions() -> dict[str, str]:
+    versions = {}
+    for name in PACKAGES:
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            versions[name] = "not installed"
+    versions["python"] = platform.python_version()
+    return versions
+
+
+def _limit_threads() -> None:
+    """One BLAS / torch thread per process (as ``reproduce``): the seeds and methods are the parallelism."""
+    try:
+        from threadpoolctl import threadpool_limits
+
+        threadpool_limits(1)
+    except ImportError:  # pragma: no cover - threadpoolctl comes with scikit-learn
+        pass
+    import torch
+
+    torch.set_num_threads(1)
+
+
+# ---------------------------------------------------------------------------------------------------- outputs
+def _per_seed(records: list[dict[str, Any]], seeds: list[int], value: Callable[[dict[str, Any]], float]) -> np.ndarray:
+    """Each seed's mean of ``value`` over its records (NaN for a seed without any)."""
+    out = []
+    for seed in seeds:
+        values = [value(r) for r in records if r["seed"] == seed]
+        out.append(float(np.mean(values)) if values else float("nan"))
+    return np.array(out)
+
+
+def summary_rows(comparison: Comparison, max_steps: int) -> dict[str, list[tuple[Any, ...]]]:
+    """The rows of every output table: ``{"compare", "compare_stochastic", "steps_to_reach",
+    "steps_to_reach_stochastic", "paired"}``."""
+    records, seeds, methods = comparison.records(), comparison.seeds, comparison.methods
+    tables: dict[str, list[tuple[Any, ...]]] = {name: [] for name in ("compare", "compare_stochastic",
+                                                                     "steps_to_reach", "steps_to_reach_stochastic",
+                                                                     "paired")}
+    domains = list(dict.fromkeys(r["domain"] for r in records))
+    index = {(r["seed"], r["task"], r["method"]): r for r in records}
+    for domain in domains:
+        sel = {m: [r for r in records if r["domain"] == domain and r["method"] == m] for m in methods}
+        steps = round(float(np.nanmean(_per_seed(sel[LIFELONG], seeds, lambda r: r["budget"]))))
+        for m_index, mode in enumerate(MODES):
+            suffix = "" if mode == "mean_action" else "_stochastic"
+            for method in methods:
+                mean, low, high = t_interval(_per_seed(sel[method], seeds, lambda r, mode=mode: r[mode]))
+                n = int(np.isfinite(_per_seed(sel[method], seeds, lambda r, mode=mode: r[mode])).sum())
+                tables["compare" + suffix].append((domain, method, steps, float(mean), float(low), float(high), n))
+            for method in methods:
+                for target in methods:
+                    if target == method:
+                        continue
+                    reached = []
+                    for r in sel[method]:
+                        goal = index[r["seed"], r["task"], target][mode]
+                        reached.append(steps_to_reach(r["history"], goal, max(max_steps, r["budget"]), 1 + m_index))
+                    values = np.array(reached)
+                    median = float(np.median(values)) if len(values) else float("nan")
+                    tables["steps_to_reach" + suffix].append((domain, method, target, median,
+                                                              int(np.isfinite(values).sum()), len(seeds)))
+            for method in methods:
+                if method == LIFELONG:
+                    continue
+                differences = _per_seed(sel[LIFELONG], seeds, lambda r, mode=mode, method=method: r[mode] - index[
+                    r["seed"], r["task"], method][mode])
+                mean, low, high = t_interval(differences)
+                tables["paired"].append((domain, f"{LIFELONG}-{method}", mode, float(mean), float(low), float(high),
+                                         int(np.isfinite(differences).sum())))
+    return tables
+
+
+def _cell(mean: float, low: float, high: float) -> str:
+    if not np.isfinite(low):
+        return f"{mean:.0f}"
+    return f"{mean:.0f} [{low:.0f}, {high:.0f}]"
+
+
+def _steps_cell(median: float, reached: int, n: int) -> str:
+    return f"{median:,.0f} ({reached}/{n})" if np.isfinite(median) else f"never ({reached}/{n})"
+
+
+def summary_markdown(tables: dict[str, list[tuple[Any, ...]]], comparison: Comparison, max_steps: int) -> str:
+    """The tables of ``compare.md``, each labelled with the policy it evaluates (mean action or stochastic)."""
+    methods, n_seeds, records = comparison.methods, len(comparison.seeds), comparison.records()
+    runs: dict[tuple[str, str], int] = {}
+    for record in records:
+        runs[record["domain"], record["method"]] = runs.get((record["domain"], record["method"]), 0) + 1
+    n_runs = len(records) // max(len(methods), 1)
+    lines = [f"# Comparison at the same environment steps per task ({n_seeds} seed(s), {n_runs} task run(s) per "
+             "method)", "",
+             "Returns on 100 fixed start states of each task; mean [95 % Student-t CI] over seeds. Steps: the "
+             "lifelong run's budget of the task (visits × N × M), mean over seeds. ARS's policy is deterministic "
+             "(its stochastic return is its mean-action return).", ""]
+    labels = {"mean_action": "mean action", "stochastic": "stochastic policy"}
+    for mode, key in (("mean_action", "compare"), ("stochastic", "compare_stochastic")):
+        lines += [f"## Return at the budget — {labels[mode]} ({mode})", "",
+                  "| domain | steps | " + " | ".join(methods) + " |", "|---|---:|" + "---:|" * len(methods)]
+        rows = tables[key]
+        for domain in dict.fromkeys(r[0] for r in rows):
+            cells = {r[1]: _cell(r[3], r[4], r[5]) for r in rows if r[0] == domain}
+            steps = next(r[2] for r in rows if r[0] == domain)
+            lines.append(f"| {domain} | {steps:,} | " + " | ".join(cells[m] for m in methods) + " |")
+        lines.append("")
+    lines += ["## Paired difference CrossDomainPGELLA − method at the budget (same seed and task)", "",
+              "| domain | comparison | mean action | stochastic |", "|---|---|---:|---:|"]
+    paired: dict[tuple[str, str], dict[str, str]] = {}
+    for domain, comparison_name, mode, mean, low, high, _ in tables["paired"]:
+        paired.setdefault((domain, comparison_name), {})[mode] = _cell(mean, low, high)
+    for (domain, comparison_name), cells in paired.items():
+        lines.append(f"| {domain} | {comparison_name} | {cells['mean_action']} | {cells['stochastic']} |")
+    lines.append("")
+    for mode, key in (("mean_action", "steps_to_reach"), ("stochastic", "steps_to_reach_stochastic")):
+        lines += [f"## Steps to reach the target's return at the budget — {labels[mode]} ({mode})", "",
+                  f"Median over task runs (reached / runs), up to max(--max-steps = {max_steps:,}, budget); rows: "
+                  "the method, columns: the target method.", "",
+                  "| domain | method | " + " | ".join(methods) + " |", "|---|---|" + "---:|" * len(methods)]
+        rows = tables[key]
+        for domain in dict.fromkeys(r[0] for r in rows):
+            for method in methods:
+                cells = {r[2]: _steps_cell(r[3], r[4], runs[domain, method]) for r in rows
+                         if r[0] == domain and r[1] == method}
+                lines.append(f"| {domain} | {method} | " + " | ".join(cells.get(t, "—") for t in methods) + " |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def write_outputs(out: pathlib.Path, comparison: Comparison, max_steps: int) -> dict[str, list[tuple[Any, ...]]]:
+    """Write the csv files and ``compare.md`` of a comparison; returns the tables."""
+    tables = summary_rows(comparison, max_steps)
+    write_csv_atomic(out / "compare.csv", COMPARE_HEADER, tables["compare"])
+    write_csv_atomic(out / "compare_stochastic.csv", COMPARE_HEADER, tables["compare_stochastic"])
+    write_csv_atomic(out / "steps_to_reach.csv", STEPS_HEADER, tables["steps_to_reach"])
+    write_csv_atomic(out / "steps_to_reach_stochastic.csv", STEPS_HEADER, tables["steps_to_reach_stochastic"])
+    write_csv_atomic(out / "paired.csv", PAIRED_HEADER, tables["paired"])
+    write_csv_atomic(out / "histories.csv", HISTORY_HEADER,
+                     [(r["seed"], r["domain"], r["task"], r["method"], *row)
+                      for r in comparison.records() for row in r["history"]])
+    write_text_atomic(out / "compare.md", summary_markdown(tables, comparison, max_steps))
+    return tables
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``python -m sb3_xdomain.experiments.compare``."""
+    args = make_parser().parse_args(argv)
+    try:
+        comparison = run(args)
+    except KeyboardInterrupt:
+        print("Interrupted: finished runs are cached; run the same command again to continue.", file=sys.stderr)
+        return 130
+    print((pathlib.Path(args.out) / "compare.md").read_text())
+    print(f"Wrote {args.out} ({len(comparison.computed)} run(s) computed, {len(comparison.reused)} reused).",
+          file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,79 @@
+"""``python -m sb3_xdomain.experiments.compare`` (and its deprecated alias ``compare_ppo``) at a tiny size."""
+
+import csv
+import json
+
+import pytest
+
+from sb3_xdomain.experiments import compare
+
+TINY = ["--seeds", "1", "--jobs", "1", "--max-steps", "64", "--domains", "SM", "HC", "--n-trajectories", "4"]
+
+
+def read_csv(path):
+    with open(path, newline="") as stream:
+        reader = csv.DictReader(stream)
+        return reader.fieldnames, list(reader)
+
+
+def test_value_at_and_steps_to_reach():
+    history = [[0, -10.0, -12.0], [100, -5.0, -6.0], [200, -7.0, -4.0]]
+    assert compare.value_at(history, 150) == -5.0  # the last evaluation at or before the budget
+    assert compare.value_at(history, 150, column=2) == -6.0
+    assert compare.value_at(history, 200) == -7.0
+    assert compare.steps_to_reach(history, -6.0, limit=1000) == 100
+    assert compare.steps_to_reach(history, -4.5, limit=1000, column=2) == 200
+    assert compare.steps_to_reach(history, -4.5, limit=150, column=2) == float("inf")
+    assert compare.steps_to_reach(history, 0.0, limit=1000) == float("inf")
+
+
+def test_compare_end_to_end_cache_and_alias(tmp_path, capsys):
+    out = tmp_path / "compare"
+    argv = [*TINY, "--out", str(out)]
+    assert compare.main(argv) == 0
+    header, rows = read_csv(out / "compare.csv")
+    assert header == ["domain", "method", "steps", "return_mean", "ci_low", "ci_high", "n_seeds"]
+    assert [(r["domain"], r["method"]) for r in rows] == [(d, m) for d in ("SM", "HC") for m in compare.METHODS]
+    assert all(r["n_seeds"] == "1" and int(r["steps"]) >= 4 * 50 for r in rows)
+    assert {r["steps"] for r in rows if r["domain"] == "SM"} == {rows[0]["steps"]}  # one budget for every method
+    stochastic_header, stochastic = read_csv(out / "compare_stochastic.csv")
+    assert stochastic_header == header and len(stochastic) == len(rows)
+    # ARS's policy is deterministic: both evaluations agree; the lifelong learner's explores with sigma
+    for mean, noisy in zip(rows, stochastic):
+        assert (mean["return_mean"] == noisy["return_mean"]) == (mean["method"] == "ARS")
+    header, steps = read_csv(out / "steps_to_reach.csv")
+    assert header == ["domain", "method", "target_method", "median_steps", "n_reached", "n_seeds"]
+    assert len(steps) == 2 * 4 * 3 and all(r["method"] != r["target_method"] for r in steps)
+    assert all(r["median_steps"] == "inf" or float(r["median_steps"]) >= 0 for r in steps)
+    header, paired = read_csv(out / "paired.csv")
+    assert header == ["domain", "comparison", "mode", "mean", "ci_low", "ci_high", "n_seeds"]
+    assert {(r["comparison"], r["mode"]) for r in paired} == {
+        (f"CrossDomainPGELLA-{m}", mode) for m in ("PPO-MLP", "PPO-linear", "ARS") for mode in compare.MODES}
+    markdown = (out / "compare.md").read_text()
+    assert "mean action (mean_action)" in markdown and "stochastic policy (stochastic)" in markdown
+    info = json.loads((out / "run.json").read_text())
+    assert info["seeds"] == [0] and info["wall_time_s"] > 0 and "sb3-contrib" in info["versions"]
+    assert sorted(info["computed"]) == sorted(f"{m}_0" for m in compare.METHODS)
+    capsys.readouterr()
+
+    # a second run reuses every cached run and writes the same tables
+    assert compare.main(argv) == 0
+    assert "Reusing 1 cached seed(s) and 3 cached (seed, method) run(s)" in capsys.readouterr().err
+    assert read_csv(out / "compare.csv")[1] == rows
+    assert json.loads((out / "run.json").read_text())["computed"] == []
+
+    # the deprecated alias forwards (its methods: the lifelong learner and the two PPOs, all cached) and still
+    # writes its old files
+    from sb3_xdomain.experiments import compare_ppo
+
+    with pytest.warns(DeprecationWarning, match="experiments.compare"):
+        assert compare_ppo.main(argv) == 0
+    assert "Reusing 1 cached seed(s) and 2 cached" in capsys.readouterr().err
+    _, legacy = read_csv(out / "ppo.csv")
+    assert [r["task"] for r in legacy] == ["SM-0", "HC-0"]
+    for key in ("steps_given", "ours_theta", "zero_policy", "PPO-MLP_at_budget", "PPO-linear_steps_to_ours"):
+        assert key in legacy[0]
+    ours = {r["domain"]: r["return_mean"] for r in rows if r["method"] == "CrossDomainPGELLA"}
+    assert {r["domain"]: r["ours_theta"] for r in legacy} == ours
+    assert (out / "ppo.md").is_file() and (out / "ppo_summary.csv").is_file()
+    assert {r["method"] for r in read_csv(out / "compare.csv")[1]} == {"CrossDomainPGELLA", "PPO-MLP", "PPO-linear"}
