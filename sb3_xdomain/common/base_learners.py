@@ -26,7 +26,7 @@ from __future__ import annotations
 import warnings
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 
@@ -150,6 +150,10 @@ class PolicyGradientResult:
 class BaseLearner(ABC):
     """Base class of the episodic policy-gradient learners for the linear-Gaussian policy ``a ~ N(Θ x, σ² I)``.
 
+    ``steps_along_gradient``: whether :meth:`step`'s α is ``θ + η g`` (``g / ||g||`` with ``normalize_step``) with
+    ``g`` from :meth:`gradient` and σ unchanged, so that a learning curve may skip Γ; a learner with another step
+    (a trust region, a learned σ) sets it to ``False``.
+
     Estimator-like: ``__init__`` only stores the parameters. :meth:`step` returns ``α = θ + η g`` (``g`` from
     :meth:`gradient`) and ``Γ`` from :meth:`hessian`.
 
@@ -195,6 +199,8 @@ class BaseLearner(ABC):
     :param normalize_step: take a step of length η along ``g`` (``η g / ||g||``) instead of ``η g``; makes η
         independent of the scale of the rewards
     """
+
+    steps_along_gradient: ClassVar[bool] = True
 
     def __init__(
         self,
@@ -351,7 +357,10 @@ class BaseLearner(ABC):
         x = np.where(valid, trajectories.observations, 0.0)
         n_x = x.shape[2]
         # mean_i w_i Σ_m x_m x_mᵀ / σ²: one (n_x, n_x) block, repeated n_a times on the diagonal (I_{n_a} ⊗ ·).
-        block = np.einsum("n,nmx,nmy->xy", weights, x, x) / (trajectories.n_trajectories * sigma**2)
+        # As one matrix product over all (trajectory, step) rows (BLAS; an einsum of three operands is ~10× slower).
+        rows = x.reshape(-1, n_x)
+        weighted = (x * weights[:, None, None]).reshape(-1, n_x)
+        block = (weighted.T @ rows) / (trajectories.n_trajectories * sigma**2)
         block = 0.5 * (block + block.T)
         # With one σ_i per action the i-th diagonal block is divided by σ_i² (diag(σ⁻²) ⊗ ·).
         scales = np.eye(n_a) if sigma_vector is None else np.diag(sigma_vector**-2)

@@ -20,6 +20,8 @@ changes the policy by exactly ``KL = δ`` per step, whatever the reward scale.
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 import numpy as np
 
 from sb3_xdomain.common.base_learners import BaseLearner, PolicyGradientResult, Trajectories
@@ -82,6 +84,8 @@ class TrustRegionNAC(BaseLearner):
         ``learning_rate`` can be passed to every learner
     :param normalize_step: unused, for the same reason
     """
+
+    steps_along_gradient: ClassVar[bool] = False  # the step length comes from the KL bound; σ is learned
 
     def __init__(
         self,

@@ -114,7 +114,7 @@ class ARS(BaseLearner):
             normalize_weights=normalize_weights,
             hessian_ridge=hessian_ridge,
             hessian_ridge_floor=hessian_ridge_floor,
-            normalize_step=normalize_step,
+            normalize_step=False,  # the update is already divided by the returns' spread σ_R
         )
         self.noise = noise
         self.top_fraction = top_fraction
@@ -166,9 +166,9 @@ class ARS(BaseLearner):
 
     @staticmethod
     def _rollouts(sampler: TrajectorySampler, weights: np.ndarray, rng: np.random.Generator) -> list[Trajectories]:
-        sample_stacked = getattr(sampler, "sample_stacked", None)
-        if sample_stacked is not None:
-            return list(sample_stacked(weights, 0.0, 1, rng))
+        sample_policies = getattr(sampler, "sample_policies", None)
+        if sample_policies is not None:  # the batched sampler: every policy's episode in one simulation
+            return [sample_policies(weights, 0.0, rng)]
         return [sampler.sample(w, 0.0, 1, rng) for w in weights]
 
     def search_direction(self, trajectories: PerturbedTrajectories) -> np.ndarray:

@@ -155,6 +155,34 @@ class BatchedSampler(TrajectorySampler):
         :param weights: Array (K, n_a, n_x) of the K policies' weights.
         :return: The K batches, in the order of ``weights``. With K = 1 this is :meth:`sample`.
         """
+        features, actions, rewards, mask = self._rollout_rows(weights, sigma, n_trajectories, rng)
+        batches = []
+        for k in range(weights.shape[0]):
+            part = slice(k * n_trajectories, (k + 1) * n_trajectories)
+            part_mask = mask[part]
+            batch = Trajectories(features[part], actions[part], rewards[part], None if part_mask.all() else part_mask)
+            _check_finite(self.name, batch.observations, batch.rewards, batch.mask)
+            batches.append(batch)
+        return batches
+
+    def sample_policies(self, weights: np.ndarray, sigma: float, rng: np.random.Generator) -> Trajectories:
+        """
+        One trajectory of each of K policies, as one batch: row k was sampled with ``weights[k]`` (what random search
+        rolls out: K perturbed policies, one episode each). The same rows as ``sample_stacked(weights, sigma, 1,
+        rng)``, without K batch objects.
+
+        :param weights: Array (K, n_a, n_x) of the K policies' weights.
+        :return: The batch of K trajectories.
+        """
+        features, actions, rewards, mask = self._rollout_rows(weights, sigma, 1, rng)
+        batch = Trajectories(features, actions, rewards, None if mask.all() else mask)
+        _check_finite(self.name, batch.observations, batch.rewards, batch.mask)
+        return batch
+
+    def _rollout_rows(
+        self, weights: np.ndarray, sigma: float, n_trajectories: int, rng: np.random.Generator
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Features, actions, rewards and mask of the K·N rows (policy k owns rows k·N … k·N + N − 1)."""
         n_policies, n_a = weights.shape[:2]
         rows, horizon = n_policies * n_trajectories, self.horizon
         system = self.env.unwrapped
@@ -162,18 +190,10 @@ class BatchedSampler(TrajectorySampler):
         noise = rng.standard_normal((horizon, rows, n_a))
         compiled = compiled_rollout(system, observations, noise, weights, sigma, self.use_bias)
         if compiled is None:
-            features, actions, rewards, mask = numpy_rollout(system, observations, noise, weights, sigma, self.use_bias)
-        else:  # the kernels simulate only domains that never terminate: every step is valid
-            features, actions, rewards = compiled
-            mask = np.ones((rows, horizon), dtype=bool)
-        batches = []
-        for k in range(n_policies):
-            part = slice(k * n_trajectories, (k + 1) * n_trajectories)
-            part_mask = mask[part]
-            batch = Trajectories(features[part], actions[part], rewards[part], None if part_mask.all() else part_mask)
-            _check_finite(self.name, batch.observations, batch.rewards, batch.mask)
-            batches.append(batch)
-        return batches
+            return numpy_rollout(system, observations, noise, weights, sigma, self.use_bias)
+        # The kernels simulate only domains that never terminate: every step is valid.
+        features, actions, rewards = compiled
+        return features, actions, rewards, np.ones((rows, horizon), dtype=bool)
 
 
 class EpisodeSampler(TrajectorySampler):

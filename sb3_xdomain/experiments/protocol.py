@@ -313,8 +313,8 @@ def _curves_and_weights(
             curves[i, iteration] = float(np.mean(batch.returns))
             if iteration == n_iterations:
                 continue
-            if plain:
-                weights[i] = _policy_step(learner, weights[i], sigma, batch).reshape(weights[i].shape)
+            if learner.steps_along_gradient:  # α = θ + η g: no need for Γ_t, half the cost of a step
+                weights[i] = _policy_step(learner, weights[i], sigmas[i], batch).reshape(weights[i].shape)
                 continue
             result = learner.step(weights[i], sigmas[i], batch)
             weights[i] = result.alpha.reshape(weights[i].shape)
@@ -325,7 +325,7 @@ def _curves_and_weights(
 
 def _is_plain(learner: BaseLearner) -> bool:
     """Whether the learner samples N trajectories around θ with the given σ and keeps σ (eNAC, REINFORCE)."""
-    return type(learner).sample is BaseLearner.sample and not getattr(learner, "learn_sigma", False)
+    return type(learner).sample is BaseLearner.sample and learner.steps_along_gradient
 
 
 # ---------------------------------------------------------------------------------------------------- models
