@@ -33,6 +33,8 @@ common:                   # shared by CrossDomainPGELLA, PGELLA and PG: every cu
   base_learner: ars
   learning_rate: 0.3        # ARS's step alpha (chosen on seeds 1000-1004 with noise nu = 0.3, the top half of the directions)
   sigma: 1.0                # exploration noise; with ARS only the scale of Gamma_t (its rollouts are deterministic)
+  new_task_start: zero      # the paper's method: a new task starts from theta = 0 (the constructor's default, "prior",
+                            # starts it from its domain's prior; see the held-out figure)
 CrossDomainPGELLA:
   n_components: 2         # k (searched: 1 .. 8); the authors' demo: 1
   latent_dim: 12          # d (searched: 2 .. 12); the authors' demo: 4

@@ -151,9 +151,13 @@ def test_predict_plays_tasks_not_learned_yet_with_the_initial_policy():
     learned, new = (stream.pad_observation(stream.task(i), np.array([0.5, -0.2])) for i in (0, 1))
     expected, _ = model.predict(np.array([0.5, -0.2]), task=0, deterministic=True)
     np.testing.assert_allclose(model.predict(learned, deterministic=True)[0][:1], expected)
-    np.testing.assert_array_equal(model.predict(new, deterministic=True)[0], np.zeros(1))
+    # The task not learned yet acts with the policy it would start from: its domain's prior (new_task_start="prior"),
+    # the mean θ_t of the domain's learned tasks, here SM-0's.
+    start = model.start_weights(stream.task(1)) @ np.array([0.5, -0.2])
+    np.testing.assert_allclose(start, model.transferred_weights("SM-0") @ np.array([0.5, -0.2]))
+    np.testing.assert_allclose(model.predict(new, deterministic=True)[0], start)
     batch, _ = model.predict(np.stack([new, learned, new]), deterministic=True)
-    np.testing.assert_allclose(batch, [[0.0], expected, [0.0]])
+    np.testing.assert_allclose(batch, [start, expected, start])
     # An index that is no task of the stream is still an error.
     outside = learned.copy()
     outside[-1] = 7

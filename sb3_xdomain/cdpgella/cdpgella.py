@@ -119,10 +119,11 @@ class CrossDomainPGELLA(BaseAlgorithm):
     :param rollout_from: Exploration parameters of a revisited task: ``"theta"`` (the transferred θ_t = Ψ_g L s_t,
         the default: transfer acts during training) or ``"alpha"`` (its previous α_t: the base learner runs on, as in
         PG-ELLA).
-    :param new_task_start: Where a task met for the first time starts: ``"zero"`` (θ = 0, standard PG and the
-        paper) or ``"prior"``: its group's prior Ψ_g L s̄_g, the mean θ_t of the group's tasks learned so far
-        (PG-ELLA: L_g s̄_g; PG: the mean α_t), with codes encoded towards s̄_g instead of 0 (``docs/prior.md``). A
-        task of a new group starts from θ = 0 either way. It also decides what an unlearned task of the stream
+    :param new_task_start: Where a task met for the first time starts: ``"prior"`` (the default): its group's
+        prior Ψ_g L s̄_g, the mean θ_t of the group's tasks learned so far (PG-ELLA: L_g s̄_g; PG: the mean α_t),
+        with codes encoded towards s̄_g instead of 0 (``docs/prior.md``; on held-out tasks of held-apart suite seeds
+        it beat θ = 0 on every domain), or ``"zero"`` (θ = 0, standard PG and the paper). A task of a new group
+        starts from θ = 0 either way. It also decides what an unlearned task of the stream
         acts with on the padded view (``predict``, ``evaluate_policy``).
     :param initial_weights: Start weights Θ (n_a × n_x) of named tasks, used instead of ``new_task_start`` for
         their first round (e.g. pre-trained policies, as the authors' protocol starts every task from θ*).
@@ -168,7 +169,7 @@ class CrossDomainPGELLA(BaseAlgorithm):
         hessian_ridge: float | None = None,
         normalize_step: bool = True,
         rollout_from: str = "theta",
-        new_task_start: str = "zero",
+        new_task_start: str = "prior",
         initial_weights: dict[str, Any] | None = None,
         update_every: int = 1,
         reencode_every: int = 1,
