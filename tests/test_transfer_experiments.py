@@ -30,8 +30,8 @@ def test_heldout_end_to_end_and_resumes(tmp_path, capsys):
     assert all(int(row["n_seeds"]) == 2 for row in rows)
     zero_shot = {row["method"]: float(row["return_mean"]) for row in rows
                  if row["domain"] == "HC" and row["n_trajectories"] == "0"}
-    # At n = 0 PG acts with θ = 0 and DomainMean-eNAC with the mean itself.
-    assert zero_shot["DomainMean-eNAC"] == zero_shot["DomainMean"]
+    # At n = 0 PG acts with θ = 0 and DomainMean-step with the mean itself.
+    assert zero_shot["DomainMean-step"] == zero_shot["DomainMean"]
     assert (tmp_path / "heldout_T2.csv").exists() and (tmp_path / "heldout.png").exists()
     paired = read_csv(tmp_path / "heldout_paired.csv")
     assert {row["baseline"] for row in paired} == {"PG"}
@@ -116,3 +116,15 @@ def test_reproduce_figure_heldout_forwards(tmp_path):
     import json
 
     assert json.loads((tmp_path / "run.json").read_text())["heldout"]["seeds"] == [0]
+
+
+@pytest.mark.slow
+def test_heldout_full_protocol_knowledge_beats_one_step_from_zero(tmp_path):
+    # The held-out figure at the paper's sizes on 10 seeds: after 10 trajectories of a new task, Cross-Domain's
+    # policy is ahead of PG's step from θ = 0 on the same samples on at least 4 of the 6 domains (paired interval
+    # above zero). Measured on seeds 0-29: all six.
+    assert heldout.main(["--seeds", "10", "--suite-sizes", "3", "--jobs", "2", "--out", str(tmp_path), "--quiet"]) == 0
+    rows = read_csv(tmp_path / "heldout_paired.csv")
+    wins = [row["domain"] for row in rows if row["method"] == "CrossDomainPGELLA" and row["n_trajectories"] == "10"
+            and float(row["ci_low"]) > 0]
+    assert len(wins) >= 4, wins

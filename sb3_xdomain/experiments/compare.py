@@ -238,10 +238,14 @@ def run_lifelong(seed: int, config: dict[str, Any], tasks_per_domain: int, max_s
         history.append([budget, *evaluate(task.env, linear_actor(weights, sigma, use_bias))])
         sampler = model._sampler(task)
         rng = np.random.default_rng(np.random.SeedSequence([seed, position, 13]))
-        steps = budget
+        steps, step_sigma = budget, sigma
         while steps < max(max_steps, budget):
-            batch = sampler.sample(weights, sigma, protocol.n_trajectories, rng)
-            weights = np.asarray(learner.step(weights, sigma, batch).alpha).reshape(weights.shape)
+            # The model's own base learner, with the rollouts it chooses (ARS: its perturbed policies).
+            batch = learner.sample(sampler, weights, step_sigma, protocol.n_trajectories, rng)
+            result = learner.step(weights, step_sigma, batch)
+            weights = np.asarray(result.alpha).reshape(weights.shape)
+            if result.sigma is not None:
+                step_sigma = result.sigma
             steps += round_steps
             history.append([steps, *evaluate(task.env, linear_actor(weights, sigma, use_bias))])
         tasks.append({"task": name, "domain": task.group, "visits": visits, "budget": budget, "history": history})

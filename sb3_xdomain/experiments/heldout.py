@@ -19,7 +19,7 @@ For each seed s and suite size T (``--suite-sizes``, default 3 — the paper's s
      (``model.adapt``: base-learner step, L/Ψ update, Lasso re-encoding); n = 0 is the prior itself (zero-shot);
    - ``PG``: one base-learner step from θ = 0 on n trajectories; n = 0 is the zero policy;
    - ``DomainMean``: the mean α_t of the domain's tasks learned by PG, no basis (the same at every n);
-   - ``DomainMean-eNAC``: one base-learner step from that mean on n trajectories.
+   - ``DomainMean-step``: one base-learner step from that mean on n trajectories (the configured learner's).
 
    The n trajectories of a new task are drawn from one seed for every method (the same start states and noise,
    each around its own policy), and every policy is scored on the same 100 start states with its mean action.
@@ -57,7 +57,7 @@ from sb3_xdomain.experiments.protocol import Protocol, learn_until_all_seen, mak
 from sb3_xdomain.experiments.results import atomic_path, t_interval, write_csv_atomic, write_text_atomic
 
 #: The methods of ``heldout.csv``, in plotting order.
-HELDOUT_METHODS: tuple[str, ...] = ("CrossDomainPGELLA", "PGELLA", "PG", "DomainMean", "DomainMean-eNAC")
+HELDOUT_METHODS: tuple[str, ...] = ("CrossDomainPGELLA", "PGELLA", "PG", "DomainMean", "DomainMean-step")
 #: The starts of the learning curves.
 CURVE_STARTS: tuple[str, ...] = ("CrossDomainPGELLA", "PGELLA", "PG", "DomainMean")
 N_VALUES: tuple[int, ...] = (0, 5, 10, 20, 50, 100)
@@ -143,7 +143,7 @@ def _policies_after(models: dict[str, CrossDomainPGELLA], task: Task, n: int, rn
     # The same PG learner, started from the domain mean instead of θ = 0.
     pg.new_task_start = "prior"
     try:
-        policies["DomainMean-eNAC"] = pg.adapt(task, n, rng=rng_seed)
+        policies["DomainMean-step"] = pg.adapt(task, n, rng=rng_seed)
     finally:
         pg.new_task_start = "zero"
     return policies
