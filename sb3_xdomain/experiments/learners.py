@@ -32,20 +32,7 @@ import numpy as np
 from sb3_xdomain.common.base_learners import BaseLearner
 from sb3_xdomain.common.natural_gradient import sampling_sigma
 from sb3_xdomain.common.sampling import make_sampler, policy_features
-
-N_EVAL = 100
-
-
-def batch_return(env: Any, act: Callable[[np.ndarray], np.ndarray], n: int = N_EVAL, seed: int = 12345) -> float:
-    """Mean return of ``act(observations) -> actions`` over ``n`` fixed start states (batched simulator; the same
-    start states as ``sb3_xdomain.experiments.compare_ppo``)."""
-    system = env.unwrapped
-    observation = system.batch_reset(n, np.random.default_rng(seed))
-    total = np.zeros(n)
-    for _ in range(system.horizon):
-        observation, reward, _ = system.batch_step(observation, act(observation))
-        total += reward
-    return float(total.mean())
+from sb3_xdomain.experiments.compare import batch_return  # the same 100 start states as the comparison
 
 
 def linear_actor(weights: np.ndarray, use_bias: bool) -> Callable[[np.ndarray], np.ndarray]:
