@@ -123,8 +123,8 @@ class CrossDomainPGELLA(BaseAlgorithm):
         prior Ψ_g L s̄_g, the mean θ_t of the group's tasks learned so far (PG-ELLA: L_g s̄_g; PG: the mean α_t),
         with codes encoded towards s̄_g instead of 0 (``docs/prior.md``; on held-out tasks of held-apart suite seeds
         it beat θ = 0 on every domain), or ``"zero"`` (θ = 0, standard PG and the paper). A task of a new group
-        starts from θ = 0 either way. It also decides what an unlearned task of the stream
-        acts with on the padded view (``predict``, ``evaluate_policy``).
+        starts from θ = 0 either way. It also decides what an unlearned task of the stream acts with on the padded
+        view (``predict``, ``evaluate_policy``).
     :param initial_weights: Start weights Θ (n_a × n_x) of named tasks, used instead of ``new_task_start`` for
         their first round (e.g. pre-trained policies, as the authors' protocol starts every task from θ*).
     :param update_every: Rounds between two updates of L and Ψ_g (the default :class:`BasisUpdateCallback`).
@@ -440,9 +440,9 @@ class CrossDomainPGELLA(BaseAlgorithm):
 
     def start_weights(self, task: Task) -> np.ndarray:
         """
-        The weights a task not learned yet starts from: zeros (the default initial policy of standard PG), or with
-        ``new_task_start="prior"`` its group's prior (the mean θ_t of the group's tasks, through the basis) once
-        the group has a task.
+        The weights a task not learned yet starts from: its ``initial_weights`` if given; else, with
+        ``new_task_start="prior"`` and once its group has a task, the group's prior (the mean θ_t of the group's
+        tasks, through the basis); else zeros (the default initial policy of standard PG).
         """
         shape = self._policy_shape(task)
         given = self.initial_weights.get(task.name)
