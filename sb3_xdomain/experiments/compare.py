@@ -59,7 +59,6 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from importlib import metadata
 from typing import Any
 
 import numpy as np
@@ -76,6 +75,7 @@ from sb3_xdomain.experiments.config import (
     make_protocol,
 )
 from sb3_xdomain.experiments.protocol import Protocol, make_model
+from sb3_xdomain.experiments.reproduce import limit_threads, package_versions
 from sb3_xdomain.experiments.results import t_interval, write_csv_atomic, write_text_atomic
 
 #: The lifelong learner; it always runs (its lifelong phase sets the budgets).
@@ -211,7 +211,7 @@ def run_lifelong(seed: int, config: dict[str, Any], tasks_per_domain: int, max_s
     """
     from sb3_xdomain.common.suites import make_suite_stream
 
-    _limit_threads()
+    limit_threads()
     start = time.perf_counter()
     protocol = make_protocol(config)
     stream = make_suite_stream(suite_seed=seed, tasks_per_domain=protocol.tasks_per_domain,
@@ -311,7 +311,7 @@ def run_baseline(method: str, seed: int, protocol: dict[str, Any], task_steps: d
     :param task_steps: Steps to learn each task for (its history ends at the first update at or past them).
     :return: JSON-serialisable: per task its history ``[[steps, mean-action return, stochastic return], ...]``.
     """
-    _limit_threads()
+    limit_threads()
     start = time.perf_counter()
     specs = {spec.name: spec for spec in suite_specs(seed, Protocol(**{**protocol,
                                                                        "domains": tuple(protocol["domains"])}))}
@@ -532,7 +532,7 @@ def run(args: argparse.Namespace) -> Comparison:
         "baselines": BASELINES,
         "evaluation": {"start_states": N_EVAL, "start_seed": EVAL_SEED, "noise_seed": NOISE_SEED, "modes": MODES},
         "confidence_interval": "95 % Student-t interval over seeds (mean ± t_{0.975,n-1} sd/sqrt(n))",
-        "versions": _versions(),
+        "versions": package_versions(PACKAGES),
         "machine": {"cpus": multiprocessing.cpu_count(), "platform": platform.platform()},
         "computed": result.computed,
         "reused": result.reused,
@@ -549,30 +549,6 @@ def run(args: argparse.Namespace) -> Comparison:
         pass
     write_text_atomic(out / "run.json", json.dumps(info, indent=2, default=str))
     return result
-
-
-def _versions() -> dict[str, str]:
-    versions = {}
-    for name in PACKAGES:
-        try:
-            versions[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            versions[name] = "not installed"
-    versions["python"] = platform.python_version()
-    return versions
-
-
-def _limit_threads() -> None:
-    """One BLAS / torch thread per process (as ``reproduce``): the seeds and methods are the parallelism."""
-    try:
-        from threadpoolctl import threadpool_limits
-
-        threadpool_limits(1)
-    except ImportError:  # pragma: no cover - threadpoolctl comes with scikit-learn
-        pass
-    import torch
-
-    torch.set_num_threads(1)
 
 
 # ---------------------------------------------------------------------------------------------------- outputs

@@ -124,7 +124,7 @@ def load_seed(path: pathlib.Path, key: str | None = None) -> SeedResult | None:
 
 
 # ---------------------------------------------------------------------------------------------------- jobs
-def _limit_threads() -> None:
+def limit_threads() -> None:
     """One BLAS / torch thread per worker process: the seeds are the parallelism (and BLAS is no help here)."""
     try:
         from threadpoolctl import threadpool_limits
@@ -186,7 +186,7 @@ def run_jobs(jobs: list[dict[str, Any]], n_workers: int, total_units: int, verbo
         with context.Manager() as manager:
             updates = manager.Queue()
             with concurrent.futures.ProcessPoolExecutor(n_workers, mp_context=context,
-                                                        initializer=_limit_threads) as pool:
+                                                        initializer=limit_threads) as pool:
                 futures = {pool.submit(run_job, **job, progress=updates) for job in jobs}
                 try:
                     while futures:
@@ -213,9 +213,10 @@ def _drain(updates: Any, bar: tqdm) -> None:
 
 
 # ---------------------------------------------------------------------------------------------------- main
-def package_versions() -> dict[str, str]:
+def package_versions(packages: tuple[str, ...] = PACKAGES) -> dict[str, str]:
+    """The installed version of each of ``packages``, and Python's (what a result file records)."""
     versions = {}
-    for name in PACKAGES:
+    for name in packages:
         try:
             versions[name] = metadata.version(name)
         except metadata.PackageNotFoundError:

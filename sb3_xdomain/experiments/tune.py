@@ -188,9 +188,9 @@ def _storage(path: str) -> Any:
 def _worker(args: dict[str, Any], n_trials: int, sampler_seed: int) -> None:
     import optuna
 
-    from sb3_xdomain.experiments.reproduce import _limit_threads
+    from sb3_xdomain.experiments.reproduce import limit_threads
 
-    _limit_threads()
+    limit_threads()
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     base = load_config(args["base"])
     base["protocol"].update(args["protocol_changes"])
