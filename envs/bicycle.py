@@ -7,7 +7,12 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from .core import ArrayLike, LinearControlEnv, check_interval, check_positive
+from .core import ArrayLike, LinearControlEnv, ParameterCheck, check_interval, check_positive
+
+
+def _check_head_angle(owner: str, name: str, value: Any, unit: str) -> float:
+    """The head tube's angle to the ground lies in ``(0, π/2]``."""
+    return check_interval(owner, name, value, 0.0, math.pi / 2, unit)
 
 
 class BicycleEnv(LinearControlEnv):
@@ -107,70 +112,29 @@ class BicycleEnv(LinearControlEnv):
     domain: ClassVar[str] = "Bike"
     state_names: ClassVar[tuple[str, ...]] = ("lean_angle", "lean_rate", "steer_angle")
     action_names: ClassVar[tuple[str, ...]] = ("steer_rate",)
+    parameter_checks: ClassVar[dict[str, tuple[ParameterCheck, str]]] = {
+        "mass": (check_positive, "kg"), "com_height": (check_positive, "m"), "com_offset": (check_positive, "m"),
+        "wheelbase": (check_positive, "m"), "trail": (check_positive, "m"), "head_angle": (_check_head_angle, "rad"),
+        "speed": (check_positive, "m/s"), "gravity": (check_positive, "m/s^2"),
+    }
+    default_action_bound: ClassVar[ArrayLike] = 2.0
+    default_start_mean: ClassVar[tuple[float, ...]] = (0.1, 0.0, 0.0)
 
     def __init__(
-        self,
-        mass: float = 80.0,
-        com_height: float = 1.0,
-        com_offset: float = 0.4,
-        wheelbase: float = 1.0,
-        trail: float = 0.08,
-        head_angle: float = math.radians(70.0),
-        speed: float = 4.0,
-        gravity: float = 9.81,
-        action_bound: ArrayLike = 2.0,
-        dt: float = 0.05,
-        horizon: int = 50,
-        state_cost_weight: float = 2.0,
-        action_cost_weight: float = 0.01,
-        start_mean: ArrayLike = (0.1, 0.0, 0.0),
-        start_std: float = 0.01,
-        goal: ArrayLike | None = None,
-        integrator: str | None = None,
-        render_mode: str | None = None,
-        **unknown: Any,
+        self, mass: float = 80.0, com_height: float = 1.0, com_offset: float = 0.4, wheelbase: float = 1.0,
+        trail: float = 0.08, head_angle: float = math.radians(70.0), speed: float = 4.0, gravity: float = 9.81,
+        **settings: Any,
     ):
-        owner = type(self).__name__
-        self.mass = check_positive(owner, "mass", mass, "kg")
-        self.com_height = check_positive(owner, "com_height", com_height, "m")
-        self.com_offset = check_positive(owner, "com_offset", com_offset, "m")
-        self.wheelbase = check_positive(owner, "wheelbase", wheelbase, "m")
+        self._set_parameters(
+            mass=mass, com_height=com_height, com_offset=com_offset, wheelbase=wheelbase, trail=trail,
+            head_angle=head_angle, speed=speed, gravity=gravity,
+        )
         if self.com_offset >= self.wheelbase:
             raise ValueError(
-                f"{owner}: `com_offset` (centre of mass ahead of the rear contact) must be smaller than "
+                f"{type(self).__name__}: `com_offset` (centre of mass ahead of the rear contact) must be smaller than "
                 f"`wheelbase`, got com_offset={self.com_offset!r}, wheelbase={self.wheelbase!r}"
             )
-        self.trail = check_positive(owner, "trail", trail, "m")
-        self.head_angle = check_interval(owner, "head_angle", head_angle, 0.0, math.pi / 2, "rad")
-        self.speed = check_positive(owner, "speed", speed, "m/s")
-        self.gravity = check_positive(owner, "gravity", gravity, "m/s^2")
-        self._setup(
-            action_bound=action_bound,
-            dt=dt,
-            horizon=horizon,
-            state_cost_weight=state_cost_weight,
-            action_cost_weight=action_cost_weight,
-            start_mean=start_mean,
-            start_std=start_std,
-            goal=goal,
-            integrator=integrator,
-            render_mode=render_mode,
-            unknown=unknown,
-        )
-        self._setup_linear()
-
-    @property
-    def parameters(self) -> dict[str, Any]:
-        return {
-            "mass": self.mass,
-            "com_height": self.com_height,
-            "com_offset": self.com_offset,
-            "wheelbase": self.wheelbase,
-            "trail": self.trail,
-            "head_angle": self.head_angle,
-            "speed": self.speed,
-            "gravity": self.gravity,
-        }
+        super().__init__(**settings)
 
     def continuous_matrices(self) -> tuple[np.ndarray, np.ndarray]:
         h, a, b, c = self.com_height, self.com_offset, self.wheelbase, self.trail

@@ -6,7 +6,9 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from .core import ArrayLike, ControlEnv, check_nonnegative, check_positive, sin_cos
+from .core import ControlEnv, ParameterCheck, check_nonnegative, check_positive
+from .kernels import DOUBLE_CART_POLE_CONSTANTS, cart_pole_accelerations, double_cart_pole_accelerations
+from .numerics import sin_cos
 
 
 class CartPoleEnv(ControlEnv):
@@ -99,72 +101,31 @@ class CartPoleEnv(ControlEnv):
     state_names: ClassVar[tuple[str, ...]] = ("cart_position", "cart_velocity", "pole_angle", "pole_angular_velocity")
     action_names: ClassVar[tuple[str, ...]] = ("force",)
     stackable: ClassVar[bool] = True  # the physics is elementwise in the parameters (stack_tasks)
+    compiled_kernel: ClassVar[str | None] = "cartpole"  # sb3_xdomain.envs.compiled.kernel_for
+    parameter_checks: ClassVar[dict[str, tuple[ParameterCheck, str]]] = {
+        "cart_mass": (check_positive, "kg"), "pole_mass": (check_positive, "kg"), "pole_length": (check_positive, "m"),
+        "damping": (check_nonnegative, "N s/m"), "gravity": (check_positive, "m/s^2"),
+    }
+    default_start_mean: ClassVar[tuple[float, ...]] = (0.5, 0.0, 0.1, 0.0)
+    default_substeps: ClassVar[int | None] = 2
 
     def __init__(
-        self,
-        cart_mass: float = 1.0,
-        pole_mass: float = 0.15,
-        pole_length: float = 0.5,
-        damping: float = 0.05,
-        gravity: float = 9.81,
-        action_bound: ArrayLike = 20.0,
-        dt: float = 0.05,
-        horizon: int = 50,
-        state_cost_weight: float = 2.0,
-        action_cost_weight: float = 0.01,
-        start_mean: ArrayLike = (0.5, 0.0, 0.1, 0.0),
-        start_std: float = 0.01,
-        goal: ArrayLike | None = None,
-        integrator: str | None = None,
-        substeps: int = 2,
-        render_mode: str | None = None,
-        **unknown: Any,
+        self, cart_mass: float = 1.0, pole_mass: float = 0.15, pole_length: float = 0.5, damping: float = 0.05,
+        gravity: float = 9.81, **settings: Any,
     ):
-        owner = type(self).__name__
-        self.cart_mass = check_positive(owner, "cart_mass", cart_mass, "kg")
-        self.pole_mass = check_positive(owner, "pole_mass", pole_mass, "kg")
-        self.pole_length = check_positive(owner, "pole_length", pole_length, "m")
-        self.damping = check_nonnegative(owner, "damping", damping, "N s/m")
-        self.gravity = check_positive(owner, "gravity", gravity, "m/s^2")
-        self._setup(
-            action_bound=action_bound,
-            dt=dt,
-            horizon=horizon,
-            state_cost_weight=state_cost_weight,
-            action_cost_weight=action_cost_weight,
-            start_mean=start_mean,
-            start_std=start_std,
-            goal=goal,
-            integrator=integrator,
-            substeps=substeps,
-            render_mode=render_mode,
-            unknown=unknown,
+        self._set_parameters(
+            cart_mass=cart_mass, pole_mass=pole_mass, pole_length=pole_length, damping=damping, gravity=gravity
         )
-
-    @property
-    def parameters(self) -> dict[str, Any]:
-        return {
-            "cart_mass": self.cart_mass,
-            "pole_mass": self.pole_mass,
-            "pole_length": self.pole_length,
-            "damping": self.damping,
-            "gravity": self.gravity,
-        }
+        super().__init__(**settings)
 
     def _derivatives(self, state: np.ndarray, action: np.ndarray) -> np.ndarray:
-        big_m, m, g, d = self.cart_mass, self.pole_mass, self.gravity, self.damping
-        half = 0.5 * self.pole_length
-        x_dot, theta, theta_dot = state[1], state[2], state[3]
-        sin, cos = sin_cos(theta)
-        # mass matrix [[a11, a12], [a12, a22]] and right-hand side (r1, r2) of Lagrange's equations
-        a11 = big_m + m
-        a12 = (m * half) * cos
-        a22 = (4.0 / 3.0) * m * half * half
-        r1 = action[0] - d * x_dot + (m * half) * theta_dot * theta_dot * sin
-        r2 = (m * g * half) * sin
-        det = a11 * a22 - a12 * a12
-        x_acc = (a22 * r1 - a12 * r2) / det
-        theta_acc = (a11 * r2 - a12 * r1) / det
+        # The equations of motion are those the compiled kernels run: one function, the same operations.
+        x_dot, theta_dot = state[1], state[3]
+        sin, cos = sin_cos(state[2])
+        x_acc, theta_acc = cart_pole_accelerations(
+            x_dot, sin, cos, theta_dot, action[0], self.cart_mass, self.pole_mass, 0.5 * self.pole_length,
+            self.damping, self.gravity,
+        )
         out = np.empty_like(state)
         out[0], out[1], out[2], out[3] = x_dot, x_acc, theta_dot, theta_acc
         return out
@@ -286,52 +247,25 @@ class DoubleCartPoleEnv(ControlEnv):
     )
     action_names: ClassVar[tuple[str, ...]] = ("force",)
     stackable: ClassVar[bool] = True  # the physics is elementwise in the parameters (stack_tasks)
+    compiled_kernel: ClassVar[str | None] = "double_cartpole"
+    parameter_checks: ClassVar[dict[str, tuple[ParameterCheck, str]]] = {
+        "cart_mass": (check_positive, "kg"), "pole_mass_1": (check_positive, "kg"),
+        "pole_mass_2": (check_positive, "kg"), "pole_length_1": (check_positive, "m"),
+        "pole_length_2": (check_positive, "m"), "damping": (check_nonnegative, "N s/m"),
+        "gravity": (check_positive, "m/s^2"),
+    }
+    default_start_mean: ClassVar[tuple[float, ...]] = (0.2, 0.0, 0.05, 0.0, -0.03, 0.0)
+    default_substeps: ClassVar[int | None] = 4
 
     def __init__(
-        self,
-        cart_mass: float = 1.0,
-        pole_mass_1: float = 0.15,
-        pole_mass_2: float = 0.1,
-        pole_length_1: float = 0.6,
-        pole_length_2: float = 0.4,
-        damping: float = 0.05,
-        gravity: float = 9.81,
-        action_bound: ArrayLike = 20.0,
-        dt: float = 0.05,
-        horizon: int = 50,
-        state_cost_weight: float = 2.0,
-        action_cost_weight: float = 0.01,
-        start_mean: ArrayLike = (0.2, 0.0, 0.05, 0.0, -0.03, 0.0),
-        start_std: float = 0.01,
-        goal: ArrayLike | None = None,
-        integrator: str | None = None,
-        substeps: int = 4,
-        render_mode: str | None = None,
-        **unknown: Any,
+        self, cart_mass: float = 1.0, pole_mass_1: float = 0.15, pole_mass_2: float = 0.1, pole_length_1: float = 0.6,
+        pole_length_2: float = 0.4, damping: float = 0.05, gravity: float = 9.81, **settings: Any,
     ):
-        owner = type(self).__name__
-        self.cart_mass = check_positive(owner, "cart_mass", cart_mass, "kg")
-        self.pole_mass_1 = check_positive(owner, "pole_mass_1", pole_mass_1, "kg")
-        self.pole_mass_2 = check_positive(owner, "pole_mass_2", pole_mass_2, "kg")
-        self.pole_length_1 = check_positive(owner, "pole_length_1", pole_length_1, "m")
-        self.pole_length_2 = check_positive(owner, "pole_length_2", pole_length_2, "m")
-        self.damping = check_nonnegative(owner, "damping", damping, "N s/m")
-        self.gravity = check_positive(owner, "gravity", gravity, "m/s^2")
-        self._setup(
-            action_bound=action_bound,
-            dt=dt,
-            horizon=horizon,
-            state_cost_weight=state_cost_weight,
-            action_cost_weight=action_cost_weight,
-            start_mean=start_mean,
-            start_std=start_std,
-            goal=goal,
-            integrator=integrator,
-            substeps=substeps,
-            render_mode=render_mode,
-            unknown=unknown,
+        self._set_parameters(
+            cart_mass=cart_mass, pole_mass_1=pole_mass_1, pole_mass_2=pole_mass_2, pole_length_1=pole_length_1,
+            pole_length_2=pole_length_2, damping=damping, gravity=gravity,
         )
-        self._precompute()
+        super().__init__(**settings)  # (which calls _precompute)
 
     def _precompute(self) -> None:
         # The constant parts of D and of the right-hand side, computed once rather than in every RK4 stage.
@@ -347,43 +281,13 @@ class DoubleCartPoleEnv(ControlEnv):
         self._g1 = self._c1 * g
         self._g2 = self._c2 * g
 
-    @property
-    def parameters(self) -> dict[str, Any]:
-        return {
-            "cart_mass": self.cart_mass,
-            "pole_mass_1": self.pole_mass_1,
-            "pole_mass_2": self.pole_mass_2,
-            "pole_length_1": self.pole_length_1,
-            "pole_length_2": self.pole_length_2,
-            "damping": self.damping,
-            "gravity": self.gravity,
-        }
-
     def _derivatives(self, state: np.ndarray, action: np.ndarray) -> np.ndarray:
-        x_dot, t1, w1, t2, w2 = state[1], state[2], state[3], state[4], state[5]
-        s1, c1 = sin_cos(t1)
-        s2, c2 = sin_cos(t2)
-        s12 = s1 * c2 - c1 * s2  # sin(θ₁ - θ₂)
-        c12 = c1 * c2 + s1 * s2  # cos(θ₁ - θ₂)
-        # symmetric mass matrix [[a, b, c], [b, e, f], [c, f, i]]
-        a, e, i = self._d11, self._d22, self._d33
-        b = self._c1 * c1
-        c = self._c2 * c2
-        f = self._c12 * c12
-        r1 = action[0] - self.damping * x_dot + self._c1 * w1 * w1 * s1 + self._c2 * w2 * w2 * s2
-        r2 = self._g1 * s1 - self._c12 * w2 * w2 * s12
-        r3 = self._g2 * s2 + self._c12 * w1 * w1 * s12
-        # Cramer's rule with the cofactors of the symmetric matrix (elementwise, so exact row by row)
-        k11 = e * i - f * f
-        k12 = c * f - b * i
-        k13 = b * f - c * e
-        k22 = a * i - c * c
-        k23 = b * c - a * f
-        k33 = a * e - b * b
-        inverse_det = 1.0 / (a * k11 + b * k12 + c * k13)
-        x_acc = (k11 * r1 + k12 * r2 + k13 * r3) * inverse_det
-        acc1 = (k12 * r1 + k22 * r2 + k23 * r3) * inverse_det
-        acc2 = (k13 * r1 + k23 * r2 + k33 * r3) * inverse_det
+        # The equations of motion are those the compiled kernels run: one function, the same operations.
+        x_dot, w1, w2 = state[1], state[3], state[5]
+        s1, c1 = sin_cos(state[2])
+        s2, c2 = sin_cos(state[4])
+        constants = tuple(getattr(self, name) for name in DOUBLE_CART_POLE_CONSTANTS)
+        x_acc, acc1, acc2 = double_cart_pole_accelerations(x_dot, s1, c1, w1, s2, c2, w2, action[0], constants)
         out = np.empty_like(state)
         out[0], out[1], out[2], out[3], out[4], out[5] = x_dot, x_acc, w1, acc1, w2, acc2
         return out

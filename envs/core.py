@@ -5,7 +5,7 @@ holds the action constant for ``dt`` seconds (zero-order hold) and advances the 
 The same vectorised code serves ``step()`` (one row) and :meth:`ControlEnv.batch_step` (``n`` rows), so single
 and batched simulation agree bit for bit: every operation in the step is elementwise over rows, and the few
 matrix-vector products are written as explicit column sums instead of BLAS calls, whose summation order may
-depend on the batch size.
+depend on the batch size (the row-wise numerics live in :mod:`sb3_xdomain.envs.numerics`).
 """
 
 from __future__ import annotations
@@ -13,13 +13,17 @@ from __future__ import annotations
 import copy
 import inspect
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
 import scipy.linalg
 from gymnasium import spaces
+
+# The row-wise numerics; ``sin_cos`` is re-exported for the modules that import it from here.
+from .numerics import affine_rows, discretize, matrix_columns, row_norm
+from .numerics import sin_cos as sin_cos
 
 ArrayLike = float | Sequence[float] | np.ndarray
 
@@ -79,113 +83,69 @@ def check_array(owner: str, name: str, value: Any, shape: tuple[int, ...]) -> np
 
 
 # ----------------------------------------------------------------------------------------------------------------
-# Row-wise numerics whose result for one row never depends on how many rows there are.
+# The base classes
 # ----------------------------------------------------------------------------------------------------------------
-def row_norm(x: np.ndarray) -> np.ndarray:
-    """Euclidean norm of each row of ``x`` (shape ``(n, d)``): ``hypot`` folded over the columns in order."""
-    if x.shape[1] == 1:
-        return np.abs(x[:, 0])
-    norm = np.hypot(x[:, 0], x[:, 1])
-    for j in range(2, x.shape[1]):
-        norm = np.hypot(norm, x[:, j], out=norm)
-    return norm
+#: How :meth:`ControlEnv._set_parameters` checks a physical parameter: ``check(owner, name, value, unit)`` returns
+#: the value as a float or raises ``ValueError`` (:func:`check_positive`, :func:`check_nonnegative`, ...).
+ParameterCheck = Callable[[str, str, Any, str], float]
 
 
-def sin_cos(angle: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(sin θ, cos θ)`` elementwise from one tangent of the half angle, ``t = tan(θ/2)``:
-    ``sin θ = 2t / (1 + t²)``, ``cos θ = (1 - t²) / (1 + t²)``.
+class BatchedEnv(gym.Env[np.ndarray, np.ndarray]):
+    """The Gymnasium interface of a batched simulator: ``reset``/``step`` are one row of ``batch_reset``/``batch_step``.
 
-    Why: numpy (2.x, x86-64) runs float64 ``tan`` through SIMD kernels but ``sin`` and ``cos`` through scalar
-    code — one ``tan`` of 900 values costs about a third of one ``sin`` where measured (``python -m
-    sb3_xdomain.benchmarks curves`` prints the comparison) — and the RK4 stages of the cart-poles need both for
-    every row 16 times a step. Within 2 ulp of ``np.sin``/``np.cos`` (tested); at ``θ = ±π`` too, where ``t`` is
-    large but finite.
+    Single and batched simulation thus share one code path (with ``n = 1``), so they agree bit for bit. Subclasses
+    implement :meth:`batch_reset` and :meth:`batch_step` and set ``horizon`` and the spaces.
     """
-    t = np.tan(0.5 * angle)
-    cos = t * t
-    inverse = cos + 1.0
-    np.divide(1.0, inverse, out=inverse)  # 1 / (1 + t²); in place: the arrays are small, the calls are the cost
-    np.subtract(1.0, cos, out=cos)
-    cos *= inverse
-    t += t
-    t *= inverse
-    return t, cos
+
+    horizon: int
+    #: The current observation (``None`` before the first :meth:`reset`).
+    state: np.ndarray | None = None
+    _elapsed_steps: int = 0
+
+    def batch_reset(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        """Draw ``n`` start observations from ``rng``, shape ``(n, observation_dim)``."""
+        raise NotImplementedError
+
+    def batch_step(self, observations: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Next observations ``(n, observation_dim)``, rewards ``(n,)`` and terminated flags ``(n,)`` of ``n`` rows."""
+        raise NotImplementedError
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
+        """Draw a start observation with :meth:`batch_reset` from ``self.np_random``.
+
+        ``options`` is accepted for API compatibility and ignored.
+        """
+        super().reset(seed=seed)
+        self.state = self.batch_reset(1, self.np_random)[0]
+        self._elapsed_steps = 0
+        return self.state.copy(), {}
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
+        if self.state is None:
+            raise gym.error.ResetNeeded("Call reset() before step().")
+        # The same code path as the batched simulator, with n = 1, so both agree bit for bit.
+        act = np.asarray(action, dtype=np.float64).reshape(1, *self.action_space.shape)
+        next_obs, reward, terminated = self.batch_step(self.state[np.newaxis], act)
+        self.state = next_obs[0]
+        self._elapsed_steps += 1
+        truncated = self._elapsed_steps >= self.horizon
+        return self.state.copy(), float(reward[0]), bool(terminated[0]), truncated, {}
 
 
-def affine_rows(x: np.ndarray, u: np.ndarray, columns: Sequence[tuple[int, int, np.ndarray]]) -> np.ndarray:
-    """``x @ A.T + u @ B.T`` for each row, as an explicit sum over the columns of ``A`` and ``B``.
-
-    :param x: states, shape ``(n, d)``; ``A`` is ``d x d``.
-    :param u: actions, shape ``(n, m)``.
-    :param columns: the nonzero columns, as ``(0, j, A[:, j:j+1])`` for state column ``j`` and
-        ``(1, j, B[:, j:j+1])`` for action column ``j``, in summation order (see :func:`matrix_columns`).
-    :return: shape ``(n, k)`` (a transposed view: the sums run along contiguous rows of length ``n``).
-
-    Each entry is ``A[k, 0] x[i, 0] + A[k, 1] x[i, 1] + ...`` summed in the same order whatever ``n`` is,
-    which a BLAS product does not promise (see the module docstring).
-    """
-    sources = (x, u)
-    acc: np.ndarray | None = None
-    for source, j, coefficients in columns:
-        term = coefficients * sources[source][:, j]
-        if acc is None:
-            acc = term
-        else:
-            acc += term
-    if acc is None:  # A = 0 and B = 0
-        return np.zeros_like(x)
-    return acc.T
-
-
-def matrix_columns(a: np.ndarray, b: np.ndarray) -> list[tuple[int, int, np.ndarray]]:
-    """The nonzero columns of ``A`` then ``B``, in the form :func:`affine_rows` takes."""
-    columns = [(0, j, a[:, j : j + 1].copy()) for j in range(a.shape[1]) if np.any(a[:, j])]
-    columns += [(1, j, b[:, j : j + 1].copy()) for j in range(b.shape[1]) if np.any(b[:, j])]
-    return columns
-
-
-def discretize(a: np.ndarray, b: np.ndarray, dt: float, integrator: str) -> tuple[np.ndarray, np.ndarray]:
-    """One-step matrices ``(A_d, B_d)`` of ``ẋ = A x + B u`` with ``u`` held constant over ``dt``.
-
-    ``"exact"`` is the zero-order-hold solution ``[[A_d, B_d], [0, I]] = expm(dt [[A, B], [0, 0]])``
-    (Van Loan's block trick); ``"rk4"`` is one classical Runge-Kutta step, i.e. the degree-4 Taylor polynomial
-    of the exact map; ``"euler"`` is ``(I + dt A, dt B)``, the scheme of the authors' MATLAB code.
-    """
-    n, m = b.shape
-    if integrator == "exact":
-        block = np.zeros((n + m, n + m))
-        block[:n, :n] = a * dt
-        block[:n, n:] = b * dt
-        expm = scipy.linalg.expm(block)
-        return expm[:n, :n].copy(), expm[:n, n:].copy()
-    if integrator == "euler":
-        return np.eye(n) + dt * a, dt * b
-    if integrator == "rk4":
-        ad = np.eye(n)
-        term = np.eye(n)
-        bd = np.zeros((n, m))
-        for k in range(1, 5):
-            # term = (dt A)^(k-1) / (k-1)!; B_d collects dt (dt A)^(k-1) B / k!
-            bd = bd + dt * term @ b / k
-            term = term @ a * dt / k
-            ad = ad + term
-        return ad, bd
-    raise ValueError(f"unknown integrator {integrator!r}; allowed: 'exact', 'rk4', 'euler'")
-
-
-# ----------------------------------------------------------------------------------------------------------------
-# The base class
-# ----------------------------------------------------------------------------------------------------------------
-class ControlEnv(gym.Env[np.ndarray, np.ndarray]):
+class ControlEnv(BatchedEnv):
     """Base class of the six benchmark domains: a continuous-time control system sampled every ``dt`` seconds.
 
-    Subclasses set the class attributes below, validate their physical parameters, call :meth:`_setup`
-    and implement :meth:`_advance` (or inherit it from :class:`LinearControlEnv`).
+    Subclasses set the class attributes below (:attr:`parameter_checks` lists their physical parameters), take
+    their physical parameters as explicit keyword arguments and the common ones below as ``**settings``; their
+    ``__init__`` stores the physical ones with :meth:`_set_parameters` and then calls ``super().__init__(**settings)``.
+    They implement :meth:`_advance` (e.g. as :meth:`_integrate` of their :meth:`_derivatives`), or inherit it
+    from :class:`LinearControlEnv`.
 
     Common arguments (every domain accepts them as ``gym.make`` keywords):
 
     :param action_bound: symmetric bound on the action, a number or one per action dimension; actions are
-        clipped to ``[-action_bound, action_bound]`` before they act and before they are charged for.
+        clipped to ``[-action_bound, action_bound]`` before they act and before they are charged for
+        (default: the domain's :attr:`default_action_bound`).
     :param dt: seconds per environment step (the action is held constant over it).
     :param horizon: steps per episode (the paper: 50). The env reports ``truncated=True`` once it has taken
         ``horizon`` steps; the registered ``TimeLimit`` wrapper (``max_episode_steps=50``) does the same for
@@ -193,13 +153,15 @@ class ControlEnv(gym.Env[np.ndarray, np.ndarray]):
         (:meth:`sb3_xdomain.envs.TaskSpec.make` does this for you).
     :param state_cost_weight: weight ``w_x`` of ``||x - x_goal||`` in the cost.
     :param action_cost_weight: weight ``w_a`` of ``||a||`` in the cost.
-    :param start_mean: mean of the start state ``x_0`` (absolute coordinates, not relative to the goal).
+    :param start_mean: mean of the start state ``x_0`` (absolute coordinates, not relative to the goal; default:
+        the domain's :attr:`default_start_mean`).
     :param start_std: standard deviation of each start-state coordinate around ``start_mean``.
     :param goal: goal state ``x_goal``; observations are ``x - x_goal``. :meth:`linearize` and
         :meth:`reference_gain` work around the goal with zero action, so they regulate to it exactly only where
         it is an equilibrium (e.g. any cart position; a displaced spring needs a steady force the gain lacks).
     :param integrator: integration scheme of one step (see the domain's docstring for the choices).
-    :param substeps: (nonlinear domains) integrator steps per environment step, each of ``dt / substeps``.
+    :param substeps: (nonlinear domains only) integrator steps per environment step, each of ``dt / substeps``
+        (default: the domain's :attr:`default_substeps`).
     :param render_mode: only ``None`` (the domains do not render).
     """
 
@@ -213,16 +175,27 @@ class ControlEnv(gym.Env[np.ndarray, np.ndarray]):
     action_names: ClassVar[tuple[str, ...]] = ()
     #: Integrators the domain accepts; the first is the default.
     integrators: ClassVar[tuple[str, ...]] = ("rk4", "euler")
+    #: The physical parameters, by their ``gym.make`` keywords in :attr:`parameters` order: ``(check, unit)``.
+    parameter_checks: ClassVar[dict[str, tuple[ParameterCheck, str]]] = {}
+    #: The domain's default ``action_bound``.
+    default_action_bound: ClassVar[ArrayLike] = 20.0
+    #: The domain's default ``start_mean``.
+    default_start_mean: ClassVar[tuple[float, ...]] = ()
+    #: The domain's default ``substeps``; ``None``: the domain takes no ``substeps`` (one step of its integrator).
+    default_substeps: ClassVar[int | None] = None
 
     state_dim: int
     action_dim: int
-    horizon: int
     dt: float
     integrator: str
     substeps: int = 1
     #: Whether :func:`stack_tasks` may step several tasks of the class together: the physics must be elementwise in
     #: the physical parameters (see :meth:`_stack_parameters`). Off unless a domain declares it.
     stackable: ClassVar[bool] = False
+    #: The kernel of :mod:`sb3_xdomain.envs.compiled` that simulates the class (``"linear"``, ``"cartpole"`` or
+    #: ``"double_cartpole"``), or ``None``: set by the classes the kernels were written for, and honoured for a
+    #: subclass only while it inherits the methods the kernel stands in for (see ``compiled.kernel_for``).
+    compiled_kernel: ClassVar[str | None] = None
     #: Rows a simulator from :func:`stack_tasks` steps (``None``: any number).
     _row_count: int | None = None
     state_cost_weight: float
@@ -233,39 +206,55 @@ class ControlEnv(gym.Env[np.ndarray, np.ndarray]):
     action_bound: np.ndarray
 
     # -- construction ---------------------------------------------------------------------------------------------
-    def _setup(
+    def _set_parameters(self, **values: Any) -> None:
+        """Check the physical parameters with their :attr:`parameter_checks` and store them as attributes."""
+        owner = type(self).__name__
+        for name, value in values.items():
+            check, unit = self.parameter_checks[name]
+            setattr(self, name, check(owner, name, value, unit))
+
+    def _valid_arguments(self) -> list[str]:
+        """The keyword arguments the domain accepts: its own (physical) ones, then the common settings."""
+        kinds = (inspect.Parameter.POSITIONAL_OR_KEYWORD, inspect.Parameter.KEYWORD_ONLY)
+        valid: list[str] = []
+        for cls in (type(self), ControlEnv):
+            for name, p in inspect.signature(cls.__init__).parameters.items():
+                if name != "self" and p.kind in kinds and name not in valid:
+                    valid.append(name)
+        return [name for name in valid if name != "substeps" or self.default_substeps is not None]
+
+    def __init__(
         self,
         *,
-        action_bound: ArrayLike,
-        dt: float,
-        horizon: int,
-        state_cost_weight: float,
-        action_cost_weight: float,
-        start_mean: ArrayLike,
-        start_std: float,
-        goal: ArrayLike | None,
-        integrator: str | None,
-        render_mode: str | None,
-        unknown: dict[str, Any],
-        substeps: int = 1,
+        action_bound: ArrayLike | None = None,
+        dt: float = 0.05,
+        horizon: int = 50,
+        state_cost_weight: float = 2.0,
+        action_cost_weight: float = 0.01,
+        start_mean: ArrayLike | None = None,
+        start_std: float = 0.01,
+        goal: ArrayLike | None = None,
+        integrator: str | None = None,
+        substeps: int | None = None,
+        render_mode: str | None = None,
+        **unknown: Any,
     ) -> None:
-        """Check and store the arguments common to all domains and build the spaces."""
+        """Check and store the common settings (see the class docstring), build the spaces and :meth:`_precompute`."""
         owner = type(self).__name__
+        if substeps is not None and self.default_substeps is None:  # a domain without substeps does not take them
+            unknown = {**unknown, "substeps": substeps}
         if unknown:
-            kinds = (inspect.Parameter.POSITIONAL_OR_KEYWORD, inspect.Parameter.KEYWORD_ONLY)
-            valid = [
-                name
-                for name, p in inspect.signature(type(self).__init__).parameters.items()
-                if name != "self" and p.kind in kinds
-            ]
             raise ValueError(
                 f"{owner}: unknown keyword argument(s) {', '.join(repr(k) for k in sorted(unknown))}; "
-                f"valid arguments are: {', '.join(valid)}"
+                f"valid arguments are: {', '.join(self._valid_arguments())}"
             )
         if render_mode is not None:
             raise ValueError(
                 f"{owner}: `render_mode` must be None (the benchmark domains do not render), got {render_mode!r}"
             )
+        action_bound = self.default_action_bound if action_bound is None else action_bound
+        start_mean = self.default_start_mean if start_mean is None else start_mean
+        substeps = (self.default_substeps or 1) if substeps is None else substeps
         self.render_mode = None
         self.state_dim = len(self.state_names)
         self.action_dim = len(self.action_names)
@@ -300,12 +289,14 @@ class ControlEnv(gym.Env[np.ndarray, np.ndarray]):
         # simulation must reproduce single-env simulation exactly, which a float32 round trip would break.
         self.action_space = spaces.Box(-self.action_bound, self.action_bound, dtype=np.float64)
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(self.state_dim,), dtype=np.float64)
-        self.state: np.ndarray | None = None
+        self.state = None
         self._elapsed_steps = 0
+        self._precompute()
 
     # -- the physics (subclasses) ---------------------------------------------------------------------------------
     def _precompute(self) -> None:
-        """Constants derived from the physical parameters, once rather than in every step (override if any).
+        """Constants derived from the physical parameters, once rather than in every step (override if any; called
+        at the end of :meth:`__init__`).
 
         Elementwise in the parameters, so that :func:`stack_tasks` can call it with one value per row.
         """
@@ -364,8 +355,8 @@ class ControlEnv(gym.Env[np.ndarray, np.ndarray]):
 
     @property
     def parameters(self) -> dict[str, Any]:
-        """The domain's physical parameters, by their ``gym.make`` keyword names."""
-        raise NotImplementedError
+        """The domain's physical parameters, by their ``gym.make`` keyword names (those of :attr:`parameter_checks`)."""
+        return {name: getattr(self, name) for name in self.parameter_checks}
 
     # -- the batched interface (used by the learning algorithm) ---------------------------------------------------
     def batch_reset(self, n: int, rng: np.random.Generator) -> np.ndarray:
@@ -453,28 +444,6 @@ class ControlEnv(gym.Env[np.ndarray, np.ndarray]):
         """
         return 1.0, 1e-2
 
-    # -- the Gymnasium interface ------------------------------------------------------------------------------------
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
-        """Draw a start state from ``N(start_mean, start_std² I)`` with ``self.np_random``.
-
-        ``options`` is accepted for API compatibility and ignored.
-        """
-        super().reset(seed=seed)
-        self.state = self.batch_reset(1, self.np_random)[0]
-        self._elapsed_steps = 0
-        return self.state.copy(), {}
-
-    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
-        if self.state is None:
-            raise gym.error.ResetNeeded("Call reset() before step().")
-        # The same code path as the batched simulator, with n = 1, so both agree bit for bit.
-        act = np.asarray(action, dtype=np.float64).reshape(1, self.action_dim)
-        next_obs, reward, terminated = self.batch_step(self.state[np.newaxis], act)
-        self.state = next_obs[0]
-        self._elapsed_steps += 1
-        truncated = self._elapsed_steps >= self.horizon
-        return self.state.copy(), float(reward[0]), bool(terminated[0]), truncated, {}
-
 
 class LinearControlEnv(ControlEnv):
     """A domain with linear dynamics ``ẋ = A x + B u`` (SM, DM, Bike, HC).
@@ -485,6 +454,11 @@ class LinearControlEnv(ControlEnv):
 
     integrators: ClassVar[tuple[str, ...]] = ("exact", "rk4", "euler")
     stackable: ClassVar[bool] = True
+    compiled_kernel: ClassVar[str | None] = "linear"
+
+    def __init__(self, **settings: Any) -> None:
+        super().__init__(**settings)
+        self._setup_linear()
 
     def continuous_matrices(self) -> tuple[np.ndarray, np.ndarray]:
         """The continuous-time ``(A, B)`` of the domain."""

@@ -100,22 +100,10 @@ class HelicopterEnv(LinearControlEnv):
     state_names: ClassVar[tuple[str, ...]] = ("forward_velocity", "vertical_velocity", "pitch_rate", "pitch_angle")
     action_names: ClassVar[tuple[str, ...]] = ("collective", "differential")
 
-    def __init__(
-        self,
-        state_matrix: ArrayLike | None = None,
-        input_matrix: ArrayLike | None = None,
-        action_bound: ArrayLike = 5.0,
-        dt: float = 0.05,
-        horizon: int = 50,
-        state_cost_weight: float = 2.0,
-        action_cost_weight: float = 0.01,
-        start_mean: ArrayLike = (1.0, 1.0, 0.0, 0.05),
-        start_std: float = 0.01,
-        goal: ArrayLike | None = None,
-        integrator: str | None = None,
-        render_mode: str | None = None,
-        **unknown: Any,
-    ):
+    default_action_bound: ClassVar[ArrayLike] = 5.0
+    default_start_mean: ClassVar[tuple[float, ...]] = (1.0, 1.0, 0.0, 0.05)
+
+    def __init__(self, state_matrix: ArrayLike | None = None, input_matrix: ArrayLike | None = None, **settings: Any):
         owner = type(self).__name__
         self.state_matrix = check_array(
             owner, "state_matrix", CH47_STATE_MATRIX if state_matrix is None else state_matrix, (4, 4)
@@ -123,20 +111,7 @@ class HelicopterEnv(LinearControlEnv):
         self.input_matrix = check_array(
             owner, "input_matrix", CH47_INPUT_MATRIX if input_matrix is None else input_matrix, (4, 2)
         )
-        self._setup(
-            action_bound=action_bound,
-            dt=dt,
-            horizon=horizon,
-            state_cost_weight=state_cost_weight,
-            action_cost_weight=action_cost_weight,
-            start_mean=start_mean,
-            start_std=start_std,
-            goal=goal,
-            integrator=integrator,
-            render_mode=render_mode,
-            unknown=unknown,
-        )
-        self._setup_linear()
+        super().__init__(**settings)
 
     @property
     def parameters(self) -> dict[str, Any]:

@@ -6,7 +6,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from .core import ArrayLike, LinearControlEnv, check_nonnegative, check_positive
+from .core import ArrayLike, LinearControlEnv, ParameterCheck, check_nonnegative, check_positive
 
 
 class SimpleMassEnv(LinearControlEnv):
@@ -97,51 +97,20 @@ class SimpleMassEnv(LinearControlEnv):
     domain: ClassVar[str] = "SM"
     state_names: ClassVar[tuple[str, ...]] = ("position", "velocity")
     action_names: ClassVar[tuple[str, ...]] = ("force",)
+    parameter_checks: ClassVar[dict[str, tuple[ParameterCheck, str]]] = {
+        "mass": (check_positive, "kg"), "spring_constant": (check_positive, "N/m"),
+        "damping": (check_nonnegative, "N s/m"),
+    }
+    default_start_mean: ClassVar[tuple[float, ...]] = (1.0, 0.0)
 
-    def __init__(
-        self,
-        mass: float = 4.0,
-        spring_constant: float = 4.0,
-        damping: float = 0.05,
-        action_bound: ArrayLike = 20.0,
-        dt: float = 0.05,
-        horizon: int = 50,
-        state_cost_weight: float = 2.0,
-        action_cost_weight: float = 0.01,
-        start_mean: ArrayLike = (1.0, 0.0),
-        start_std: float = 0.01,
-        goal: ArrayLike | None = None,
-        integrator: str | None = None,
-        render_mode: str | None = None,
-        **unknown: Any,
-    ):
-        owner = type(self).__name__
-        self.mass = check_positive(owner, "mass", mass, "kg")
-        self.spring_constant = check_positive(owner, "spring_constant", spring_constant, "N/m")
-        self.damping = check_nonnegative(owner, "damping", damping, "N s/m")
-        self._setup(
-            action_bound=action_bound,
-            dt=dt,
-            horizon=horizon,
-            state_cost_weight=state_cost_weight,
-            action_cost_weight=action_cost_weight,
-            start_mean=start_mean,
-            start_std=start_std,
-            goal=goal,
-            integrator=integrator,
-            render_mode=render_mode,
-            unknown=unknown,
-        )
-        self._setup_linear()
+    def __init__(self, mass: float = 4.0, spring_constant: float = 4.0, damping: float = 0.05, **settings: Any):
+        self._set_parameters(mass=mass, spring_constant=spring_constant, damping=damping)
+        super().__init__(**settings)
 
     @property
     def lqr_weights(self) -> tuple[ArrayLike, ArrayLike]:
         """``Q = I``, ``R = 1e-3``: over the 2.5 s horizon the slow oscillator rewards cheaper, firmer control."""
         return 1.0, 1e-3
-
-    @property
-    def parameters(self) -> dict[str, Any]:
-        return {"mass": self.mass, "spring_constant": self.spring_constant, "damping": self.damping}
 
     def continuous_matrices(self) -> tuple[np.ndarray, np.ndarray]:
         m, k, d = self.mass, self.spring_constant, self.damping
@@ -221,64 +190,22 @@ class DoubleMassEnv(LinearControlEnv):
     domain: ClassVar[str] = "DM"
     state_names: ClassVar[tuple[str, ...]] = ("position_1", "position_2", "velocity_1", "velocity_2")
     action_names: ClassVar[tuple[str, ...]] = ("force_2",)
+    parameter_checks: ClassVar[dict[str, tuple[ParameterCheck, str]]] = {
+        "mass_1": (check_positive, "kg"), "mass_2": (check_positive, "kg"),
+        "spring_constant_1": (check_positive, "N/m"), "spring_constant_2": (check_positive, "N/m"),
+        "damping_1": (check_nonnegative, "N s/m"), "damping_2": (check_nonnegative, "N s/m"),
+    }
+    default_start_mean: ClassVar[tuple[float, ...]] = (1.0, 1.0, 0.0, 0.0)
+    #: ``Q = I``, ``R = 1e-3`` (see :attr:`SimpleMassEnv.lqr_weights`).
+    lqr_weights = SimpleMassEnv.lqr_weights
 
     def __init__(
-        self,
-        mass_1: float = 3.5,
-        mass_2: float = 1.5,
-        spring_constant_1: float = 2.0,
-        spring_constant_2: float = 2.0,
-        damping_1: float = 0.05,
-        damping_2: float = 0.05,
-        action_bound: ArrayLike = 20.0,
-        dt: float = 0.05,
-        horizon: int = 50,
-        state_cost_weight: float = 2.0,
-        action_cost_weight: float = 0.01,
-        start_mean: ArrayLike = (1.0, 1.0, 0.0, 0.0),
-        start_std: float = 0.01,
-        goal: ArrayLike | None = None,
-        integrator: str | None = None,
-        render_mode: str | None = None,
-        **unknown: Any,
+        self, mass_1: float = 3.5, mass_2: float = 1.5, spring_constant_1: float = 2.0, spring_constant_2: float = 2.0,
+        damping_1: float = 0.05, damping_2: float = 0.05, **settings: Any,
     ):
-        owner = type(self).__name__
-        self.mass_1 = check_positive(owner, "mass_1", mass_1, "kg")
-        self.mass_2 = check_positive(owner, "mass_2", mass_2, "kg")
-        self.spring_constant_1 = check_positive(owner, "spring_constant_1", spring_constant_1, "N/m")
-        self.spring_constant_2 = check_positive(owner, "spring_constant_2", spring_constant_2, "N/m")
-        self.damping_1 = check_nonnegative(owner, "damping_1", damping_1, "N s/m")
-        self.damping_2 = check_nonnegative(owner, "damping_2", damping_2, "N s/m")
-        self._setup(
-            action_bound=action_bound,
-            dt=dt,
-            horizon=horizon,
-            state_cost_weight=state_cost_weight,
-            action_cost_weight=action_cost_weight,
-            start_mean=start_mean,
-            start_std=start_std,
-            goal=goal,
-            integrator=integrator,
-            render_mode=render_mode,
-            unknown=unknown,
-        )
-        self._setup_linear()
-
-    @property
-    def lqr_weights(self) -> tuple[ArrayLike, ArrayLike]:
-        """``Q = I``, ``R = 1e-3`` (see :attr:`SimpleMassEnv.lqr_weights`)."""
-        return 1.0, 1e-3
-
-    @property
-    def parameters(self) -> dict[str, Any]:
-        return {
-            "mass_1": self.mass_1,
-            "mass_2": self.mass_2,
-            "spring_constant_1": self.spring_constant_1,
-            "spring_constant_2": self.spring_constant_2,
-            "damping_1": self.damping_1,
-            "damping_2": self.damping_2,
-        }
+        self._set_parameters(mass_1=mass_1, mass_2=mass_2, spring_constant_1=spring_constant_1,
+                             spring_constant_2=spring_constant_2, damping_1=damping_1, damping_2=damping_2)
+        super().__init__(**settings)
 
     def continuous_matrices(self) -> tuple[np.ndarray, np.ndarray]:
         m1, m2 = self.mass_1, self.mass_2

@@ -13,7 +13,6 @@ import numpy as np
 from .helicopter import CH47_INPUT_MATRIX, CH47_STATE_MATRIX
 
 if TYPE_CHECKING:
-    from .batched import BatchedVecEnv
     from .core import ControlEnv
 
 #: The paper's six domains, in the paper's order.
@@ -148,12 +147,6 @@ class TaskSpec:
         kwargs = {**self.kwargs, **overrides}
         max_episode_steps = kwargs.pop("max_episode_steps", kwargs.get("horizon", DEFAULT_HORIZON))
         return gym.make(self.env_id, max_episode_steps=max_episode_steps, **kwargs)
-
-    def make_batched(self, n_envs: int, seed: int | None = None, **overrides: Any) -> BatchedVecEnv:
-        """A :class:`~sb3_xdomain.envs.BatchedVecEnv` of ``n_envs`` copies of this task."""
-        from .batched import BatchedVecEnv
-
-        return BatchedVecEnv(self.env_id, n_envs, env_kwargs={**self.kwargs, **overrides}, seed=seed)
 
 
 def make_paper_suite(seed: int = 0, tasks_per_domain: int = 3, domains: Sequence[str] = DOMAINS) -> list[TaskSpec]:

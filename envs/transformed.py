@@ -15,7 +15,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from .core import ControlEnv
+from .core import BatchedEnv, ControlEnv
 
 
 def random_coordinates(state_dim: int, seed: int, spread: float = 0.5) -> np.ndarray:
@@ -31,7 +31,7 @@ def random_coordinates(state_dim: int, seed: int, spread: float = 0.5) -> np.nda
     return q * np.exp(rng.uniform(-spread, spread, state_dim))
 
 
-class TransformedObservationEnv(gym.Env[np.ndarray, np.ndarray]):
+class TransformedObservationEnv(BatchedEnv):
     """
     ## Description
     A :class:`~sb3_xdomain.envs.core.ControlEnv` task observed in other coordinates, ``y = [M x, z]``.
@@ -85,7 +85,7 @@ class TransformedObservationEnv(gym.Env[np.ndarray, np.ndarray]):
         self.horizon = inner.horizon
         self.action_space = inner.action_space
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(inner.state_dim + n_extra,), dtype=np.float64)
-        self._observation: np.ndarray | None = None
+        self.state: np.ndarray | None = None  # the current observation (reset/step are BatchedEnv's)
         self._elapsed_steps = 0
 
     # -- the batched interface of the benchmark domains (what the samplers use) -----------------------------------
@@ -102,19 +102,3 @@ class TransformedObservationEnv(gym.Env[np.ndarray, np.ndarray]):
         next_states, rewards, terminated = self.inner.batch_step(states, actions)
         extra = self.decay * observations[:, state_dim:]
         return np.concatenate([next_states @ self.coordinates.T, extra], axis=1), rewards, terminated
-
-    # -- Gymnasium ---------------------------------------------------------------------------------------------
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
-        super().reset(seed=seed)
-        self._observation = self.batch_reset(1, self.np_random)[0]
-        self._elapsed_steps = 0
-        return self._observation.copy(), {}
-
-    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
-        if self._observation is None:
-            raise gym.error.ResetNeeded("Call reset() before step().")
-        act = np.asarray(action, dtype=np.float64).reshape(1, -1)
-        observation, reward, terminated = self.batch_step(self._observation[np.newaxis], act)
-        self._observation = observation[0]
-        self._elapsed_steps += 1
-        return self._observation.copy(), float(reward[0]), bool(terminated[0]), self._elapsed_steps >= self.horizon, {}

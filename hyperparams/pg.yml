@@ -1,8 +1,13 @@
-# rl-zoo3 hyperparameters of standard policy gradient (sb3_xdomain.PG: eNAC per task, nothing shared), keyed
+# rl-zoo3 hyperparameters of standard policy gradient (sb3_xdomain.PG: a base learner per task, nothing shared), keyed
 # by env id.
 #   python -m sb3_xdomain.zoo train --algo pg --env xdomain/PaperSuite-v0
 # A round is n_trajectories trajectories of the tasks' horizon (50 steps): n_timesteps = rounds x 100 x 50.
-# Every key other than n_timesteps and env_kwargs is a constructor argument of PG.
+# Every other hyperparameter is PG's constructor default, the best configuration measured on
+# held-apart suite seeds (1000+; docs/base_learners.md, docs/prior.md): ARS with step 0.3, sigma 1, 100
+# trajectories a round, Gamma_t as the Fisher information, revisited tasks explored around theta_t, new tasks
+# started from their domain's prior.
+# Change one with a key (a constructor argument), e.g. `knowledge_base_kwargs: {n_components: 4}` or
+# `base_learner_kwargs: {noise: 0.2}`; keys other than n_timesteps, env_kwargs and callback are constructor arguments.
 
 # The paper's suite (section 7): 3 tasks of each of the six domains, 18 in all, drawn at random with replacement;
 # 60 rounds.
@@ -13,10 +18,6 @@ xdomain/PaperSuite-v0:
     tasks_per_domain: 3
     order: 'random'
   policy: 'LinearGaussianPolicy'
-  n_trajectories: 100
-  learning_rate: 0.3
-  sigma: 1.0
-  base_learner: 'ars'
 
 # One domain at a time: 3 tasks of the domain, 30 rounds.
 
@@ -27,10 +28,6 @@ xdomain/SimpleMassSuite-v0:
     tasks_per_domain: 3
     order: 'random'
   policy: 'LinearGaussianPolicy'
-  n_trajectories: 100
-  learning_rate: 0.3
-  sigma: 1.0
-  base_learner: 'ars'
 
 xdomain/DoubleMassSuite-v0:
   n_timesteps: 150000
@@ -39,10 +36,6 @@ xdomain/DoubleMassSuite-v0:
     tasks_per_domain: 3
     order: 'random'
   policy: 'LinearGaussianPolicy'
-  n_trajectories: 100
-  learning_rate: 0.3
-  sigma: 1.0
-  base_learner: 'ars'
 
 xdomain/CartPoleSuite-v0:
   n_timesteps: 150000
@@ -51,10 +44,6 @@ xdomain/CartPoleSuite-v0:
     tasks_per_domain: 3
     order: 'random'
   policy: 'LinearGaussianPolicy'
-  n_trajectories: 100
-  learning_rate: 0.3
-  sigma: 1.0
-  base_learner: 'ars'
 
 xdomain/DoubleCartPoleSuite-v0:
   n_timesteps: 150000
@@ -63,10 +52,6 @@ xdomain/DoubleCartPoleSuite-v0:
     tasks_per_domain: 3
     order: 'random'
   policy: 'LinearGaussianPolicy'
-  n_trajectories: 100
-  learning_rate: 0.3
-  sigma: 1.0
-  base_learner: 'ars'
 
 xdomain/BicycleSuite-v0:
   n_timesteps: 150000
@@ -75,10 +60,6 @@ xdomain/BicycleSuite-v0:
     tasks_per_domain: 3
     order: 'random'
   policy: 'LinearGaussianPolicy'
-  n_trajectories: 100
-  learning_rate: 0.3
-  sigma: 1.0
-  base_learner: 'ars'
 
 xdomain/HelicopterSuite-v0:
   n_timesteps: 150000
@@ -87,7 +68,3 @@ xdomain/HelicopterSuite-v0:
     tasks_per_domain: 3
     order: 'random'
   policy: 'LinearGaussianPolicy'
-  n_trajectories: 100
-  learning_rate: 0.3
-  sigma: 1.0
-  base_learner: 'ars'

@@ -1,7 +1,12 @@
 # rl-zoo3 hyperparameters of PG-ELLA (sb3_xdomain.PGELLA: one knowledge base per domain), keyed by env id.
 #   python -m sb3_xdomain.zoo train --algo pgella --env xdomain/PaperSuite-v0
 # A round is n_trajectories trajectories of the tasks' horizon (50 steps): n_timesteps = rounds x 100 x 50.
-# Every key other than n_timesteps, env_kwargs and callback is a constructor argument of PGELLA.
+# Every other hyperparameter is PGELLA's constructor default, the best configuration measured on
+# held-apart suite seeds (1000+; docs/base_learners.md, docs/prior.md): ARS with step 0.3, sigma 1, 100
+# trajectories a round, Gamma_t as the Fisher information, revisited tasks explored around theta_t, new tasks
+# started from their domain's prior.
+# Change one with a key (a constructor argument), e.g. `knowledge_base_kwargs: {n_components: 4}` or
+# `base_learner_kwargs: {noise: 0.2}`; keys other than n_timesteps, env_kwargs and callback are constructor arguments.
 
 # The paper's suite (section 7): 3 tasks of each of the six domains, 18 in all, drawn at random with replacement;
 # 60 rounds.
@@ -12,14 +17,6 @@ xdomain/PaperSuite-v0:
     tasks_per_domain: 3
     order: 'random'
   policy: 'LinearGaussianPolicy'
-  n_trajectories: 100
-  learning_rate: 0.3
-  sigma: 1.0
-  n_components: 2
-  update_rule: 'exact'
-  base_learner: 'ars'
-  hessian_weighting: 'fisher'
-  rollout_from: 'theta'
   # The knowledge-base update (L_g) and the Lasso re-encoding of s_t after every round.
   callback:
     - sb3_xdomain.BasisUpdateCallback: {every: 1}
@@ -34,14 +31,6 @@ xdomain/SimpleMassSuite-v0:
     tasks_per_domain: 3
     order: 'random'
   policy: 'LinearGaussianPolicy'
-  n_trajectories: 100
-  learning_rate: 0.3
-  sigma: 1.0
-  n_components: 2
-  update_rule: 'exact'
-  base_learner: 'ars'
-  hessian_weighting: 'fisher'
-  rollout_from: 'theta'
   # The knowledge-base update (L_g) and the Lasso re-encoding of s_t after every round.
   callback:
     - sb3_xdomain.BasisUpdateCallback: {every: 1}
@@ -54,14 +43,6 @@ xdomain/DoubleMassSuite-v0:
     tasks_per_domain: 3
     order: 'random'
   policy: 'LinearGaussianPolicy'
-  n_trajectories: 100
-  learning_rate: 0.3
-  sigma: 1.0
-  n_components: 2
-  update_rule: 'exact'
-  base_learner: 'ars'
-  hessian_weighting: 'fisher'
-  rollout_from: 'theta'
   # The knowledge-base update (L_g) and the Lasso re-encoding of s_t after every round.
   callback:
     - sb3_xdomain.BasisUpdateCallback: {every: 1}
@@ -74,14 +55,6 @@ xdomain/CartPoleSuite-v0:
     tasks_per_domain: 3
     order: 'random'
   policy: 'LinearGaussianPolicy'
-  n_trajectories: 100
-  learning_rate: 0.3
-  sigma: 1.0
-  n_components: 2
-  update_rule: 'exact'
-  base_learner: 'ars'
-  hessian_weighting: 'fisher'
-  rollout_from: 'theta'
   # The knowledge-base update (L_g) and the Lasso re-encoding of s_t after every round.
   callback:
     - sb3_xdomain.BasisUpdateCallback: {every: 1}
@@ -94,14 +67,6 @@ xdomain/DoubleCartPoleSuite-v0:
     tasks_per_domain: 3
     order: 'random'
   policy: 'LinearGaussianPolicy'
-  n_trajectories: 100
-  learning_rate: 0.3
-  sigma: 1.0
-  n_components: 2
-  update_rule: 'exact'
-  base_learner: 'ars'
-  hessian_weighting: 'fisher'
-  rollout_from: 'theta'
   # The knowledge-base update (L_g) and the Lasso re-encoding of s_t after every round.
   callback:
     - sb3_xdomain.BasisUpdateCallback: {every: 1}
@@ -114,14 +79,6 @@ xdomain/BicycleSuite-v0:
     tasks_per_domain: 3
     order: 'random'
   policy: 'LinearGaussianPolicy'
-  n_trajectories: 100
-  learning_rate: 0.3
-  sigma: 1.0
-  n_components: 2
-  update_rule: 'exact'
-  base_learner: 'ars'
-  hessian_weighting: 'fisher'
-  rollout_from: 'theta'
   # The knowledge-base update (L_g) and the Lasso re-encoding of s_t after every round.
   callback:
     - sb3_xdomain.BasisUpdateCallback: {every: 1}
@@ -134,14 +91,6 @@ xdomain/HelicopterSuite-v0:
     tasks_per_domain: 3
     order: 'random'
   policy: 'LinearGaussianPolicy'
-  n_trajectories: 100
-  learning_rate: 0.3
-  sigma: 1.0
-  n_components: 2
-  update_rule: 'exact'
-  base_learner: 'ars'
-  hessian_weighting: 'fisher'
-  rollout_from: 'theta'
   # The knowledge-base update (L_g) and the Lasso re-encoding of s_t after every round.
   callback:
     - sb3_xdomain.BasisUpdateCallback: {every: 1}

@@ -1,7 +1,9 @@
 # Hyperparameters of the reported runs of `python -m sb3_xdomain.experiments.reproduce` (Figures 2 and 3 of
 # Bou Ammar, Eaton, Luna, Ruvolo, IJCAI 2015). Read by `reproduce` (`--hyperparams` for another file, `--set
-# SECTION.KEY=VALUE` to change one value); every key of `common` and of a method's section is a constructor
-# argument of that method (`common`: all three).
+# SECTION.KEY=VALUE` to change one value); every key of `common` and of a method's section is a hyperparameter
+# of that method (`common`: all three), listed flat: a constructor argument, or a setting of its knowledge base or
+# base learner (sb3_xdomain.cdpgella.hyperparameters.split_hyperparameters sorts them into knowledge_base_kwargs
+# and base_learner_kwargs). Where a value differs from the constructor's default, its comment says why.
 #
 # Chosen by the search `python -m sb3_xdomain.experiments.tune` (Optuna TPE; objectives in its module docstring)
 # on suite seeds 1000, 1001, 1002 (other tasks and task orders than the reported seeds 0-29), in three stages:

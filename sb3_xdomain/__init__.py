@@ -2,7 +2,7 @@
 
 import sb3_xdomain.envs  # noqa: F401  (registers the ``xdomain/`` Gymnasium ids)
 from sb3_xdomain.cdpgella import PG, PGELLA, CrossDomainPGELLA, LinearGaussianPolicy
-from sb3_xdomain.common.callbacks import (
+from sb3_xdomain.cdpgella.callbacks import (
     BasisUpdateCallback,
     LifelongEvaluationCallback,
     ReencodeCallback,

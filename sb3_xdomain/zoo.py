@@ -16,14 +16,25 @@ What the zoo adds to rl-zoo3:
 - Without ``-conf/--conf-file``, the hyperparameters are read from this package's ``hyperparams/<algo>.yml``.
 - Hyperparameters are checked against the algorithm's constructor before anything is built: a key that is not a
   constructor argument (nor one rl-zoo3 itself reads) is an error naming it and listing the valid ones.
-- ``learn`` of these algorithms calls ``on_step`` once per lifelong *round* (``n_trajectories`` trajectories of
-  ``horizon`` steps), so rl-zoo3's step-counted frequencies (``--eval-freq``, ``--save-freq`` and the evaluations
-  of ``-optimize``) are converted to rounds, and ``-P`` shows a progress bar in environment steps.
+- ``learn`` of these algorithms steps a round's ``n_trajectories`` trajectories in lockstep, as SB3 steps
+  ``n_envs`` environments: rl-zoo3's step-counted frequencies (``--eval-freq``, ``--save-freq`` and the evaluations
+  of ``-optimize``) are divided by ``n_trajectories`` as rl-zoo3 divides them by ``n_envs``, and ``-P`` shows a
+  progress bar in environment steps.
 - The evaluation env is built with the same ``env_kwargs`` as the training env (the same task stream).
 - On the stream's Gymnasium view (what rl-zoo3's evaluation and ``enjoy`` play), a task of the stream that has not
   been learned yet is played with the policy a new task starts from (θ = 0, the zero action) instead of failing.
 - ``--storage`` is an RDB URL (``sqlite:///study.db``) or an Optuna journal file ending in ``.log`` (rl-zoo3
   opens it with ``JournalStorage(JournalFileBackend(path))``); give each worker its own ``--seed``.
+- The log folder's ``0.monitor.csv`` records the training, one row per trajectory (``r``, ``l``, ``t`` and its
+  ``task`` and ``group``; :class:`~sb3_xdomain.cdpgella.callbacks.MonitorRecordCallback`), so that
+  ``python -m rl_zoo3.plots.plot_train -a cdpgella -e <env> -f logs -w 100`` (it needs seaborn) and SB3's
+  ``load_results`` see it. (rl-zoo3's Monitor wraps the stream's Gymnasium view, which training never steps.)
+- ``train`` ends with the return of θ_t on every task learned, its normalised return (R - R0)/|R0| (R0: the zero
+  policy's) and each domain's mean; ``enjoy`` ends with the mean reward per task and per domain, after rl-zoo3's one
+  "Mean reward" over all episodes (which mixes domains whose scales differ by 100×).
+- ``enjoy`` reads the run folder's ``config.yml`` and ``args.yml`` safely first (:func:`check_log_folder`):
+  rl-zoo3 reads them with ``yaml.UnsafeLoader``, so a crafted folder could run code; a file with any Python tag but
+  the two that rl-zoo3's ``train`` writes is refused, naming the file.
 
 An episode of the Gymnasium view is one episode of one task, and episodes cycle through the tasks: with
 ``--eval-episodes`` equal to the number of tasks, each evaluation plays every task once.
@@ -32,10 +43,13 @@ An episode of the Gymnasium view is one episode of one task, and episodes cycle 
 from __future__ import annotations
 
 import argparse
+import ast
 import difflib
 import importlib
 import inspect
+import os
 import sys
+from collections import OrderedDict
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from contextlib import ExitStack, contextmanager
 from importlib import resources
@@ -43,7 +57,9 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 import gymnasium as gym
 import optuna
+import rl_zoo3.enjoy
 import rl_zoo3.train
+import yaml
 from rl_zoo3.enjoy import enjoy as zoo_enjoy
 from rl_zoo3.exp_manager import ExperimentManager
 from rl_zoo3.hyperparams_opt import HYPERPARAMS_CONVERTER, HYPERPARAMS_SAMPLER
@@ -56,11 +72,21 @@ from stable_baselines3.common.callbacks import (
     EvalCallback,
     ProgressBarCallback,
 )
+from stable_baselines3.common.env_util import unwrap_wrapper
+from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.type_aliases import MaybeCallback
+from stable_baselines3.common.vec_env import VecEnv
 
+from sb3_xdomain.cdpgella.callbacks import (
+    MonitorRecordCallback,
+    RoundProgressBarCallback,
+    TaskReturnsReportCallback,
+    TaskReturnsVecEnv,
+)
 from sb3_xdomain.cdpgella.cdpgella import PG, PGELLA, CrossDomainPGELLA
-from sb3_xdomain.common.callbacks import RoundProgressBarCallback
-from sb3_xdomain.common.sampling import _episode_limit
+from sb3_xdomain.cdpgella.hyperparameters import split_hyperparameters
+from sb3_xdomain.cdpgella.search_space import space, suggest
+from sb3_xdomain.common.signatures import constructor_arguments
 
 if TYPE_CHECKING:
     from importlib.resources.abc import Traversable
@@ -73,6 +99,11 @@ class ZooConfigError(ValueError):
     """A hyperparameter file or a command line that the zoo cannot run (reported without a traceback)."""
 
 
+class UnsafeLogFolderError(Exception):
+    """A log folder that ``enjoy`` refuses to hand to rl-zoo3, which would run code from it (see
+    :func:`check_log_folder`). Not a ``ValueError``: rl-zoo3's ``enjoy`` takes those for a model to download."""
+
+
 # ---------------------------------------------------------------------------------------------------- algorithms
 def _flatten_callbacks(callbacks: Iterable[BaseCallback]) -> Iterator[BaseCallback]:
     for callback in callbacks:
@@ -82,45 +113,48 @@ def _flatten_callbacks(callbacks: Iterable[BaseCallback]) -> Iterator[BaseCallba
             yield callback
 
 
-def steps_to_rounds(n_steps: int, round_steps: int) -> int:
+def steps_to_calls(n_steps: int, n_trajectories: int) -> int:
     """
-    A frequency in environment steps as a number of rounds (at least one).
+    A frequency in environment steps as a number of ``on_step`` calls (at least one): each call is one step of the
+    round's ``n_trajectories`` trajectories, as rl-zoo3 divides a frequency by ``n_envs``.
 
     :param n_steps: The frequency in environment steps.
-    :param round_steps: Environment steps of one round.
-    :return: The frequency in rounds.
+    :param n_trajectories: The trajectories of a round (SB3's ``n_envs``).
+    :return: The frequency in calls.
     """
-    return max(1, round(n_steps / max(round_steps, 1)))
+    return max(1, round(n_steps / max(n_trajectories, 1)))
 
 
 class ZooCrossDomainPGELLA(CrossDomainPGELLA):
     """
     :class:`~sb3_xdomain.CrossDomainPGELLA` as rl-zoo3 runs it (``--algo cdpgella``); see the module docstring.
 
-    It differs from its parent in one thing only: SB3 callbacks that count environment steps (``EvalCallback``,
-    rl-zoo3's ``TrialEvalCallback``, ``CheckpointCallback``) have their frequency converted to rounds when
-    ``learn`` starts (the algorithm calls ``on_step`` once a round). The constructor arguments are those of
-    :class:`~sb3_xdomain.CrossDomainPGELLA`.
+    It differs from its parent in two things: rl-zoo3 gives the frequencies of ``EvalCallback``, its
+    ``TrialEvalCallback`` and ``CheckpointCallback`` in environment steps for its one env, and divides them by
+    ``n_envs`` itself only for its own VecEnvs; here they are divided by ``n_trajectories`` (the N trajectories of
+    a round step in lockstep, as N envs) when ``learn`` starts. And ``load`` ignores the placeholders that rl-zoo3's
+    ``enjoy`` passes as ``custom_objects``. The constructor arguments are those of the parent.
     """
 
-    def nominal_round_steps(self) -> int:
-        """Environment steps of a round without early termination: ``n_trajectories`` × the longest horizon."""
-        horizon = self.horizon
-        if horizon is None and self.task_stream is not None:
-            horizon = max((_episode_limit(task.env) or 1) for task in self.task_stream.tasks)
-        return self.n_trajectories * int(horizon or 1)
+    @classmethod
+    def load(cls, path: Any, env: Any = None, device: Any = "auto", custom_objects: dict | None = None, **kwargs: Any):
+        # enjoy's learning_rate=0.0 and lr_schedule/clip_range lambdas get SB3 past pickled schedules of old files;
+        # these files hold the schedules as data, and a learning rate of 0 would fail the settings' checks at load.
+        placeholder = {"learning_rate": lambda value: value == 0.0, "lr_schedule": callable, "clip_range": callable}
+        custom = {key: value for key, value in (custom_objects or {}).items()
+                  if not placeholder.get(key, lambda _: False)(value)}
+        return super().load(path, env=env, device=device, custom_objects=custom or None, **kwargs)
 
     def _init_callback(self, callback: MaybeCallback, progress_bar: bool = False) -> BaseCallback:
         combined = super()._init_callback(callback, progress_bar)
-        round_steps = self.nominal_round_steps()
         for item in _flatten_callbacks([combined]):
             # A callback given to several learn() calls is converted once.
             if getattr(item, "_xdomain_frequency_in_rounds", False):
                 continue
             if isinstance(item, EvalCallback) and item.eval_freq > 0:
-                item.eval_freq = steps_to_rounds(item.eval_freq, round_steps)
+                item.eval_freq = steps_to_calls(item.eval_freq, self.n_trajectories)
             elif isinstance(item, CheckpointCallback) and item.save_freq > 0:
-                item.save_freq = steps_to_rounds(item.save_freq, round_steps)
+                item.save_freq = steps_to_calls(item.save_freq, self.n_trajectories)
             item._xdomain_frequency_in_rounds = True  # type: ignore[attr-defined]
         return combined
 
@@ -137,64 +171,48 @@ ZOO_ALGOS: dict[str, type[CrossDomainPGELLA]] = {"cdpgella": ZooCrossDomainPGELL
 
 
 # ---------------------------------------------------------------------------------------------------- optuna
+def _sample(algorithm: str, trial: optuna.Trial) -> dict[str, Any]:
+    # Constructor arguments of a point of the package's one search space (the default learner's, ARS).
+    return split_hyperparameters(suggest(trial, space(algorithm)))
+
+
 def sample_pg_params(trial: optuna.Trial, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
     """
-    Sampler for PG hyperparameters (the base learner's step and the exploration noise).
+    Sampler for PG: the base learner's step and own settings, and the exploration noise
+    (:func:`sb3_xdomain.cdpgella.search_space.learner_dimensions`). ``n_actions``, ``n_envs`` and
+    ``additional_args`` (rl-zoo3's sampler signature) are unused.
 
     :param trial: The Optuna trial.
-    :param n_actions: Unused (rl-zoo3's sampler signature).
-    :param n_envs: Unused.
-    :param additional_args: Unused.
     :return: Constructor arguments.
     """
-    return {
-        "learning_rate": trial.suggest_float("learning_rate", 1e-3, 1.0, log=True),
-        "sigma": trial.suggest_float("sigma", 0.1, 3.0, log=True),
-        "normalize_step": trial.suggest_categorical("normalize_step", [False, True]),
-    }
+    return _sample("pg", trial)
 
 
 def sample_pgella_params(trial: optuna.Trial, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
     """
-    Sampler for PG-ELLA hyperparameters: those of :func:`sample_pg_params` and the knowledge base's (k, μ1, the
-    update rule, the weighting of Γ_t and the parameters a revisited task is explored from).
+    Sampler for PG-ELLA: those of :func:`sample_pg_params` and the knowledge base's (k, μ1, the update rule, the
+    weighting of Γ_t and the parameters a revisited task is explored from).
 
     :param trial: The Optuna trial.
-    :param n_actions: Unused (rl-zoo3's sampler signature).
-    :param n_envs: Unused.
-    :param additional_args: Unused.
     :return: Constructor arguments.
     """
-    return {
-        **sample_pg_params(trial, n_actions, n_envs, additional_args),
-        "n_components": trial.suggest_int("n_components", 1, 8),
-        "mu1": trial.suggest_float("mu1", 1e-4, 1e-1, log=True),
-        "update_rule": trial.suggest_categorical("update_rule", ["exact", "gradient"]),
-        "hessian_weighting": trial.suggest_categorical("hessian_weighting", ["cost", "fisher", "shifted"]),
-        "rollout_from": trial.suggest_categorical("rollout_from", ["alpha", "theta"]),
-    }
+    return _sample("pgella", trial)
 
 
 def sample_cdpgella_params(trial: optuna.Trial, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
     """
-    Sampler for Cross-Domain PG-ELLA hyperparameters: those of :func:`sample_pgella_params` and the number d of
-    rows of the shared repository L.
+    Sampler for Cross-Domain PG-ELLA: those of :func:`sample_pgella_params`, the number d of rows of the shared
+    repository L and how a new domain's Ψ_g starts.
 
     :param trial: The Optuna trial.
-    :param n_actions: Unused (rl-zoo3's sampler signature).
-    :param n_envs: Unused.
-    :param additional_args: Unused.
     :return: Constructor arguments.
     """
-    return {
-        **sample_pgella_params(trial, n_actions, n_envs, additional_args),
-        "latent_dim": trial.suggest_int("latent_dim", 2, 12),
-    }
+    return _sample("cdpgella", trial)
 
 
 def convert_xdomain_params(sampled_params: dict[str, Any]) -> dict[str, Any]:
-    """The samplers' parameters are constructor arguments already (for ``--trial-id``: a trial's hyperparameters)."""
-    return dict(sampled_params)
+    """A trial's flat parameters as constructor arguments (rl-zoo3's ``--trial-id``)."""
+    return split_hyperparameters(sampled_params)
 
 
 ZOO_SAMPLERS: dict[str, Callable[..., dict[str, Any]]] = {
@@ -233,24 +251,6 @@ UNSUPPORTED_KEYS = {
 # Constructor arguments that rl-zoo3 passes itself, from its command line.
 ZOO_SUPPLIED = {"env": "--env", "seed": "--seed", "verbose": "--verbose", "device": "--device",
                 "tensorboard_log": "-tb/--tensorboard-log"}
-
-
-def constructor_arguments(algorithm: type) -> list[str]:
-    """
-    The keyword arguments of an algorithm's constructor, following ``**kwargs`` up the class hierarchy.
-
-    :param algorithm: The algorithm class.
-    :return: Their names, in the order of the most general constructor.
-    """
-    names: dict[str, None] = {}
-    for klass in algorithm.__mro__:
-        if "__init__" not in vars(klass):
-            continue
-        parameters = list(inspect.signature(klass.__init__).parameters.values())[1:]
-        names.update((p.name, None) for p in parameters if p.kind not in (p.VAR_KEYWORD, p.VAR_POSITIONAL))
-        if not any(p.kind is p.VAR_KEYWORD for p in parameters):
-            break
-    return [name for name in names if not name.startswith("_")]
 
 
 def _public_name(algorithm: type) -> str:
@@ -333,10 +333,124 @@ class ZooExperimentManager(ExperimentManager):
     def create_callbacks(self) -> None:
         super().create_callbacks()
         if self.algo in self._ours:
-            # SB3's bar advances by one per on_step call, which these algorithms make once per round.
+            # SB3's bar advances by the VecEnv's one env per on_step call; a call here is n_trajectories steps.
             self.callbacks = [
                 RoundProgressBarCallback() if type(item) is ProgressBarCallback else item for item in self.callbacks
             ]
+            if not self.optimize_hyperparameters:
+                # Training never steps the Gymnasium view that rl-zoo3's Monitor wraps: the record of the trajectories
+                # takes that Monitor's file (see create_envs), where plot_train and load_results look.
+                self.callbacks += [MonitorRecordCallback(os.path.join(self.save_path, "0.monitor.csv")),
+                                   TaskReturnsReportCallback(verbose=self.verbose)]
+
+    def create_envs(self, n_envs: int, eval_env: bool = False, no_log: bool = False) -> VecEnv:
+        env = super().create_envs(n_envs, eval_env=eval_env, no_log=no_log)
+        if self.algo in self._ours and not (eval_env or no_log or self.optimize_hyperparameters):
+            # The training env's Monitor would only ever write its header to 0.monitor.csv, which
+            # MonitorRecordCallback rewrites when learn starts: close the Monitor's handle, so one writer owns the file.
+            for monitor in (unwrap_wrapper(inner, Monitor) for inner in getattr(env, "envs", [])):
+                if monitor is not None and monitor.results_writer is not None:
+                    monitor.results_writer.close()
+                    monitor.results_writer = None
+        return env
+
+
+# ---------------------------------------------------------------------------------------------------- enjoy
+class LogFolderLoader(yaml.SafeLoader):
+    """
+    ``yaml.SafeLoader`` and the two Python tags that rl-zoo3's ``train`` writes into ``config.yml`` and ``args.yml``
+    (``yaml.dump`` of an ``OrderedDict``, and of a tuple from ``--env-kwargs``), built as those plain objects. Any
+    other tag is an error, where rl-zoo3's ``yaml.UnsafeLoader`` would construct it (``!!python/object/apply:os.system
+    [...]`` runs a command).
+    """
+
+
+def _construct_ordered_dict(loader: LogFolderLoader, node: yaml.Node) -> OrderedDict:
+    # yaml.dump writes an OrderedDict as its one constructor argument, the list of [key, value] pairs.
+    arguments = loader.construct_sequence(node, deep=True) if isinstance(node, yaml.SequenceNode) else None
+    if not arguments or len(arguments) != 1 or not all(isinstance(p, list) and len(p) == 2 for p in arguments[0]):
+        raise yaml.constructor.ConstructorError(None, None, "an OrderedDict yaml.dump did not write", node.start_mark)
+    return OrderedDict(arguments[0])
+
+
+_PYTHON_TAG = "tag:yaml.org,2002:python/"
+LogFolderLoader.add_constructor(f"{_PYTHON_TAG}object/apply:collections.OrderedDict", _construct_ordered_dict)
+LogFolderLoader.add_constructor(f"{_PYTHON_TAG}tuple", lambda loader, node: tuple(loader.construct_sequence(node)))
+
+
+def _literal_call(text: str) -> bool:
+    # Whether a string that rl-zoo3 eval()s is a literal or dict(key=literal, ...): nothing it could run.
+    try:
+        tree = ast.parse(text, mode="eval").body
+        call = isinstance(tree, ast.Call) and isinstance(tree.func, ast.Name) and tree.func.id == "dict"
+        if call and (tree.args or any(keyword.arg is None for keyword in tree.keywords)):
+            return False
+        for value in [keyword.value for keyword in tree.keywords] if call else [tree]:
+            ast.literal_eval(value)
+    except (SyntaxError, ValueError, TypeError):
+        return False
+    return True
+
+
+def check_log_folder(stats_path: str, algo: str) -> None:
+    """
+    Read a run's ``config.yml`` and ``args.yml`` (in ``<log folder>/<env name>/``) as rl-zoo3's ``enjoy`` will, but
+    safely, and refuse what would run code: rl-zoo3 loads them with ``yaml.UnsafeLoader``, passes a string
+    ``normalize`` to ``eval``, unpickles ``vecnormalize.pkl`` when ``normalize`` is set, and imports and calls the
+    ``env_wrapper``/``vec_env_wrapper`` it names. Accepted: plain YAML data and the tags rl-zoo3's ``train`` writes
+    (:class:`LogFolderLoader`), a ``normalize`` string that is a literal or ``dict(...)`` of literals; for this
+    package's algorithms, no key that the zoo's ``train`` refuses and no pickle file. rl-zoo3 is not changed: for its
+    own algorithms an ``env_wrapper`` it names is still imported and called (trust the folders you play).
+
+    :param stats_path: The folder of ``config.yml`` and ``args.yml``.
+    :param algo: The rl-zoo3 name of the algorithm.
+    :raises UnsafeLogFolderError: Naming the file and what it holds.
+    """
+    for name in ("config.yml", "args.yml"):
+        path = os.path.join(stats_path, name)
+        if not os.path.isfile(path):
+            continue
+        try:
+            with open(path) as handle:
+                content = yaml.load(handle, Loader=LogFolderLoader)
+        except yaml.constructor.ConstructorError as error:
+            raise UnsafeLogFolderError(
+                f"{path} holds a Python object that rl-zoo3 would construct with yaml.UnsafeLoader, running code from "
+                f"the file ({error}). The zoo's enjoy accepts plain YAML and the tags rl-zoo3's train writes "
+                "(!!python/object/apply:collections.OrderedDict, !!python/tuple). Do not play this folder."
+            ) from error
+        except yaml.YAMLError as error:
+            raise UnsafeLogFolderError(f"{path} is not valid YAML: {error}") from error
+        if name != "config.yml":
+            continue
+        if not isinstance(content, dict):
+            raise UnsafeLogFolderError(f"{path} does not hold a mapping of hyperparameters, as rl-zoo3's train writes.")
+        if isinstance(content.get("normalize"), str) and not _literal_call(content["normalize"]):
+            raise UnsafeLogFolderError(f"{path}: normalize={content['normalize']!r} is code, which rl-zoo3 eval()s; a "
+                                       "literal or dict(key=literal, ...) is accepted.")
+        refused = [key for key in UNSUPPORTED_KEYS if key in content] if algo in ZOO_ALGOS else []
+        if refused:
+            raise UnsafeLogFolderError(f"{path} sets {', '.join(refused)}, which the zoo's train refuses for {algo}: "
+                                       "rl-zoo3's enjoy would import, call or unpickle what they name.")
+    pickles = [name for name in ("vecnormalize.pkl", "obs_rms.pkl") if os.path.exists(os.path.join(stats_path, name))]
+    if algo in ZOO_ALGOS and pickles:
+        raise UnsafeLogFolderError(f"{os.path.join(stats_path, pickles[0])}: the zoo's train never writes it for "
+                                   f"{algo}, and rl-zoo3's enjoy would unpickle it (run code from it).")
+
+
+def _checked_get_model_path(*args: Any, **kwargs: Any) -> tuple[str, str, str]:
+    """rl-zoo3's ``get_model_path``, then :func:`check_log_folder` on the folder whose yml files enjoy reads next."""
+    found = _ZOO_GET_MODEL_PATH(*args, **kwargs)
+    bound = inspect.signature(_ZOO_GET_MODEL_PATH).bind(*args, **kwargs).arguments
+    check_log_folder(os.path.join(found[2], bound["env_name"]), bound["algo"])
+    return found
+
+
+def _create_test_env(*args: Any, **kwargs: Any) -> VecEnv:
+    return TaskReturnsVecEnv(_ZOO_CREATE_TEST_ENV(*args, **kwargs))
+
+
+_ZOO_GET_MODEL_PATH, _ZOO_CREATE_TEST_ENV = rl_zoo3.enjoy.get_model_path, rl_zoo3.enjoy.create_test_env
 
 
 # ---------------------------------------------------------------------------------------------------- entry point
@@ -406,15 +520,24 @@ def _initialise_rdb_storage(url: str, attempts: int = 10) -> None:
 
 
 @contextmanager
-def _handed_over(command: str, argv: Sequence[str]) -> Iterator[None]:
-    """rl-zoo3's scripts parse ``sys.argv`` and ``train`` builds ``rl_zoo3.train.ExperimentManager``."""
-    saved_argv, saved_manager = sys.argv, rl_zoo3.train.ExperimentManager
+def _handed_over(command: str, argv: Sequence[str], algo: str | None = None) -> Iterator[None]:
+    """
+    rl-zoo3's scripts parse ``sys.argv``, ``train`` builds ``rl_zoo3.train.ExperimentManager``, and ``enjoy`` finds
+    its run folder with ``get_model_path`` (checked here, :func:`check_log_folder`) and builds its env with
+    ``create_test_env`` (wrapped here for this package's algorithms,
+    :class:`~sb3_xdomain.cdpgella.callbacks.TaskReturnsVecEnv`).
+    """
+    saved = sys.argv, rl_zoo3.train.ExperimentManager, rl_zoo3.enjoy.get_model_path, rl_zoo3.enjoy.create_test_env
     sys.argv = [f"{PROG} {command}", *argv]
     rl_zoo3.train.ExperimentManager = ZooExperimentManager  # type: ignore[misc]
+    rl_zoo3.enjoy.get_model_path = _checked_get_model_path
+    if algo in ZOO_ALGOS:
+        rl_zoo3.enjoy.create_test_env = _create_test_env
     try:
         yield
     finally:
-        sys.argv, rl_zoo3.train.ExperimentManager = saved_argv, saved_manager  # type: ignore[misc]
+        (sys.argv, rl_zoo3.train.ExperimentManager, rl_zoo3.enjoy.get_model_path,  # type: ignore[misc]
+         rl_zoo3.enjoy.create_test_env) = saved
 
 
 COMMANDS: dict[str, Callable[[], None]] = {"train": zoo_train, "enjoy": zoo_enjoy}
@@ -461,9 +584,9 @@ def main(argv: Sequence[str] | None = None) -> None:
                 if command == "enjoy" and not known.no_render:
                     # A task stream has nothing to render (and rl-zoo3 would pass it render_mode="human").
                     rest = [*rest, "--no-render"]
-            with _handed_over(command, rest):
+            with _handed_over(command, rest, known.algo):
                 COMMANDS[command]()
-    except ZooConfigError as error:
+    except (ZooConfigError, UnsafeLogFolderError) as error:
         print(f"{PROG} {command}: error: {error}", file=sys.stderr)
         raise SystemExit(2) from error
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sb3_xdomain.common.base_learners import ENAC, HESSIAN_WEIGHTINGS, Reinforce, Trajectories
+from sb3_xdomain.learners import ENAC, HESSIAN_WEIGHTINGS, Reinforce, Trajectories
 
 N_A, N_X = 2, 3
 

@@ -166,7 +166,7 @@ def test_failed_save_leaves_previous_file_whole(tmp_path, monkeypatch):
     def broken(*args, **kwargs):
         raise OSError("disk full")
 
-    monkeypatch.setattr("stable_baselines3.common.base_class.save_to_zip_file", broken)
+    monkeypatch.setattr("sb3_xdomain.common.serialization._write_archive", broken)
     with pytest.raises(OSError, match="disk full"):
         model.save(path)
     assert path.read_bytes() == before
@@ -176,7 +176,7 @@ def test_failed_save_leaves_previous_file_whole(tmp_path, monkeypatch):
 def test_load_rejects_corrupt_and_foreign_files(tmp_path):
     corrupt = tmp_path / "corrupt.zip"
     corrupt.write_bytes(b"this is not a zip file")
-    with pytest.raises(ValueError, match="Cannot read"):
+    with pytest.raises(ValueError, match="truncated or corrupt"):
         CrossDomainPGELLA.load(corrupt)
     truncated = tmp_path / "truncated.zip"
     model = make_model()
@@ -184,7 +184,7 @@ def test_load_rejects_corrupt_and_foreign_files(tmp_path):
     buffer = io.BytesIO()
     model.save(buffer)
     truncated.write_bytes(buffer.getvalue()[: len(buffer.getvalue()) // 2])
-    with pytest.raises(ValueError, match="Cannot read"):
+    with pytest.raises(ValueError, match="truncated or corrupt"):
         CrossDomainPGELLA.load(truncated)
     ppo = PPO("MlpPolicy", "Pendulum-v1", n_steps=64, batch_size=32)
     ppo.save(tmp_path / "ppo.zip")
@@ -264,7 +264,8 @@ def test_user_callbacks_schedule_and_evaluation():
     reencode = ReencodeCallback(every=3)
     evaluation = LifelongEvaluationCallback(eval_freq=2, n_trajectories=4)
     model.learn(6 * ROUND, callback=[reencode, evaluation, CountRounds()])
-    assert calls == [1, 2, 3, 4, 5, 6]
+    # on_step once per step of the round's N trajectories (SB3's n_envs = N), the knowledge already updated.
+    assert calls == [r for r in range(1, 7) for _ in range(ROUND // model.n_trajectories)]
     assert len(evaluation.history) == 3
     assert set(evaluation.history[-1]) >= set(model.tasks) | {"mean_return"}
     # A stop callback ends learn early.
@@ -306,7 +307,7 @@ def test_set_env_with_another_stream_keeps_knowledge():
     conflicting = MultiDomainTaskStream([gym.make("xdomain/DoubleCartPole-v0")])
     conflicting.tasks[0].name = model.tasks[0]
     conflicting._by_name = {model.tasks[0]: conflicting.tasks[0]}
-    with pytest.raises(ValueError, match="differs from the learned task"):
+    with pytest.raises(ValueError, match=r"group .* cannot change|not the task of that name"):
         model.set_env(conflicting)
 
 

@@ -8,9 +8,14 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from sb3_xdomain.common.sampling import BatchedSampler, NonFiniteRolloutError, numpy_rollout
-from sb3_xdomain.envs import ENV_IDS, CartPoleEnv, SimpleMassEnv, compiled, make_paper_suite, stack_tasks
-from sb3_xdomain.experiments.protocol import _NeedsGeneralPath, _sample_stacked
+from sb3_xdomain.common.sampling import (
+    BatchedSampler,
+    CannotStackError,
+    NonFiniteRolloutError,
+    numpy_rollout,
+    sample_stacked_tasks,
+)
+from sb3_xdomain.envs import ENV_IDS, CartPoleEnv, SimpleMassEnv, compiled, kernels, make_paper_suite, stack_tasks
 
 pytestmark = pytest.mark.skipif(not compiled.available(), reason="numba is not installed or SB3_XDOMAIN_COMPILED=0")
 
@@ -133,9 +138,9 @@ def test_protocol_stacked_sampler_is_compiled_and_agrees(monkeypatch):
     n = 3
     system = stack_tasks([s.env.unwrapped for s in samplers], [n, n])
     weights = [_policies(s.env.unwrapped, False, (1.0,))[0] for s in samplers]
-    fast = _sample_stacked(system, samplers, weights, 0.5, n, [np.random.default_rng(i) for i in range(2)])
+    fast = sample_stacked_tasks(system, samplers, weights, 0.5, n, [np.random.default_rng(i) for i in range(2)])
     monkeypatch.setenv(compiled.ENV_VAR, "0")
-    slow = _sample_stacked(system, samplers, weights, 0.5, n, [np.random.default_rng(i) for i in range(2)])
+    slow = sample_stacked_tasks(system, samplers, weights, 0.5, n, [np.random.default_rng(i) for i in range(2)])
     for a, b in zip(fast, slow):
         for name in ("observations", "actions", "rewards"):
             np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=1e-9, atol=1e-9)
@@ -150,8 +155,8 @@ def test_non_finite_rollouts_take_the_explanatory_error_paths():
     sampler = BatchedSampler(env, None, False, "SM")
     with pytest.raises(NonFiniteRolloutError, match="NaN or inf"):
         sampler.sample(np.array([[np.nan, 0.0]]), 0.5, 2, np.random.default_rng(0))
-    with pytest.raises(_NeedsGeneralPath):
-        _sample_stacked(env.unwrapped, [sampler], [np.array([[np.nan, 0.0]])], 0.5, 2, [np.random.default_rng(0)])
+    with pytest.raises(CannotStackError):
+        sample_stacked_tasks(env.unwrapped, [sampler], [np.array([[np.nan, 0.0]])], 0.5, 2, [np.random.default_rng(0)])
 
 
 class _FrictionlessCartPole(CartPoleEnv):
@@ -195,6 +200,42 @@ def test_user_subclasses_keep_their_own_code():
     assert compiled.kernel_for(object()) is None
 
 
+def test_kernel_for_follows_the_closest_declaring_class():
+    class OptedOut(SimpleMassEnv):
+        compiled_kernel = None
+
+    class Misnamed(SimpleMassEnv):
+        compiled_kernel = "lienar"
+
+    class Declared(SimpleMassEnv):  # vouches for its methods: those of its subclasses are checked against its own
+        compiled_kernel = "linear"
+
+    class Inherited(Declared):
+        pass
+
+    class Overriding(Declared):
+        def batch_step(self, observations, actions):
+            return super().batch_step(observations, actions)
+
+    assert compiled.kernel_for(OptedOut()) is None
+    with pytest.raises(ValueError, match="compiled_kernel"):
+        compiled.kernel_for(Misnamed())
+    assert compiled.kernel_for(Declared()) == compiled.kernel_for(Inherited()) == "linear"
+    assert compiled.kernel_for(Overriding()) is None
+    assert [compiled.kernel_for(gym.make(env_id).unwrapped) for env_id in ENV_IDS.values()] == [
+        "linear", "linear", "cartpole", "double_cartpole", "linear", "linear"
+    ]
+
+
+def test_the_equations_of_motion_stay_importable_from_compiled():
+    from sb3_xdomain.envs import cartpole, core, numerics
+
+    assert compiled.cart_pole_accelerations is kernels.cart_pole_accelerations is cartpole.cart_pole_accelerations
+    assert compiled.double_cart_pole_accelerations is kernels.double_cart_pole_accelerations
+    assert compiled.DOUBLE_CART_POLE_CONSTANTS is kernels.DOUBLE_CART_POLE_CONSTANTS
+    assert core.sin_cos is numerics.sin_cos
+
+
 def test_unwritable_cache_falls_back_to_compiling_in_memory(monkeypatch):
     calls = []
 
@@ -206,8 +247,8 @@ def test_unwritable_cache_falls_back_to_compiling_in_memory(monkeypatch):
                 raise RuntimeError("cannot cache function 'f': no locator available for file 'f.py'")
             return lambda function: function
 
-    monkeypatch.setattr(compiled, "numba", FakeNumba)
-    assert compiled._jit(len)([1, 2]) == 2
+    monkeypatch.setattr(kernels, "numba", FakeNumba)
+    assert kernels._jit(len)([1, 2]) == 2
     assert calls == [{"cache": True}, {"cache": False}]
 
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from sb3_xdomain import PG, make_suite_stream
-from sb3_xdomain.common.evaluation import policy_gradient_curve
+from sb3_xdomain.cdpgella.evaluation import policy_gradient_curve
 from sb3_xdomain.experiments import reproduce
 from sb3_xdomain.experiments.config import apply_overrides, hyperparams_of, load_config, make_protocol
 from sb3_xdomain.experiments.protocol import (
@@ -71,8 +71,8 @@ def test_stacked_curves_match_policy_gradient_curve(name, normalize_step):
     model = PG("LinearGaussianPolicy", stream, n_trajectories=8, seed=0, normalize_step=normalize_step)
     task = stream.task(name)
     reference = policy_gradient_curve(model, name, n_iterations=3, start="scratch", n_trajectories=8, seed=5)
-    starts = [np.zeros(model._policy_shape(task)), np.full(model._policy_shape(task), 0.01)]
-    curves = policy_gradient_curves(model._sampler(task), model.base_learner, starts, model.policy.current_sigma,
+    starts = [np.zeros(model.policy_shape(task)), np.full(model.policy_shape(task), 0.01)]
+    curves = policy_gradient_curves(model.sampler(task), model.base_learner, starts, model.policy.current_sigma,
                                     3, 8, seed=5)
     assert curves.shape == (2, 4)
     np.testing.assert_allclose(curves[0], reference, rtol=1e-9)
@@ -84,17 +84,17 @@ def test_curves_of_several_tasks_match_each_task():
     stream = make_suite_stream(suite_seed=3, tasks_per_domain=3, domains=("CP",))
     model = PG("LinearGaussianPolicy", stream, n_trajectories=8, seed=0)
     tasks = list(stream.tasks)
-    shape = model._policy_shape(tasks[0])
+    shape = model.policy_shape(tasks[0])
     starts = [np.zeros(shape), np.full(shape, 0.05)]
     sigma = model.policy.current_sigma
-    together = policy_gradient_curves([model._sampler(t) for t in tasks for _ in starts], model.base_learner,
+    together = policy_gradient_curves([model.sampler(t) for t in tasks for _ in starts], model.base_learner,
                                       starts * len(tasks), sigma, 3, 8, seed=[11, 11, 12, 12, 13, 13])
     for index, task in enumerate(tasks):
-        alone = policy_gradient_curves(model._sampler(task), model.base_learner, starts, sigma, 3, 8, seed=11 + index)
+        alone = policy_gradient_curves(model.sampler(task), model.base_learner, starts, sigma, 3, 8, seed=11 + index)
         np.testing.assert_array_equal(together[2 * index : 2 * index + 2], alone)
     assert not np.allclose(together[0], together[2])  # the tasks differ
     with pytest.raises(ValueError, match="2 starts, 1 samplers"):
-        policy_gradient_curves([model._sampler(tasks[0])], model.base_learner, starts, sigma, 1, 8, seed=[1, 2])
+        policy_gradient_curves([model.sampler(tasks[0])], model.base_learner, starts, sigma, 1, 8, seed=[1, 2])
 
 
 def test_t_interval_and_jumpstart():
@@ -174,7 +174,7 @@ def test_start_new_tasks_from():
     model = PG("LinearGaussianPolicy", stream, n_trajectories=4, seed=0)
     other = PG("LinearGaussianPolicy", stream, n_trajectories=4, seed=0)
     task = stream.task("SM-0")
-    start = np.full(model._policy_shape(task), 0.3)
+    start = np.full(model.policy_shape(task), 0.3)
     start_new_tasks_from(model, {"SM-0": start})
     np.testing.assert_array_equal(model.exploration_weights(task), start)
     np.testing.assert_array_equal(other.exploration_weights(task), 0.0)  # only the instance is changed
@@ -214,15 +214,15 @@ def test_reproduce_authors_protocol(tmp_path):
         np.testing.assert_array_equal(result.extras["theta_star_curves"][task.name], pretraining[j])
         assert np.any(stored != 0)  # the pre-training moved away from zeros
         # ThetaStar's curve starts where the pre-training ended (its last weights), on the task's curve seed
-        expected = policy_gradient_curves(owner._sampler(task), owner.base_learner, [stored], sigma, 2, 8,
+        expected = policy_gradient_curves(owner.sampler(task), owner.base_learner, [stored], sigma, 2, 8,
                                           curve_seed(0, j))
         np.testing.assert_array_equal(result.curves[controls.index("ThetaStar"), j], expected[0])
         # standard PG starts from U[0, 1) in every entry (σ drawn with it, in [0, 1) per action)
         pg_start = np.asarray(result.extras["pg_start"][task.name])
-        assert pg_start.shape == owner._policy_shape(task) and np.all((pg_start >= 0) & (pg_start < 1))
+        assert pg_start.shape == owner.policy_shape(task) and np.all((pg_start >= 0) & (pg_start < 1))
         drawn = np.asarray(result.extras["pg_sigma_drawn"][task.name])
         assert drawn.shape == (task.action_dim,) and np.all((drawn >= 0) & (drawn < 1))
-        expected = policy_gradient_curves(owner._sampler(task), owner.base_learner, [pg_start], sigma, 2, 8,
+        expected = policy_gradient_curves(owner.sampler(task), owner.base_learner, [pg_start], sigma, 2, 8,
                                           curve_seed(0, j))
         np.testing.assert_array_equal(result.curves[-1, j], expected[0])
 

@@ -7,7 +7,9 @@ import numpy as np
 import pytest
 
 from sb3_xdomain.benchmarks import kb_benchmark
-from sb3_xdomain.common.knowledge_base import KnowledgeBase, _sqrt_factor
+from sb3_xdomain.knowledge import KnowledgeBase
+from sb3_xdomain.knowledge.statistics import sqrt_factor
+from sb3_xdomain.knowledge.update_rules import system_L, system_psi
 
 GROUP_DIMS = {"small": 2, "mid": 4, "large": 6}
 
@@ -131,7 +133,7 @@ def test_systems_equal_the_kronecker_formulas_summed_over_tasks():
             s, gamma, alpha = kb.codes_[t], kb.hessians_[t], kb.alphas_[t]
             M_L += lift.T @ np.kron(np.outer(s, s), gamma) @ lift / len(tasks)
             r_L += lift.T @ (gamma @ np.outer(alpha, s)).reshape(-1, order="F") / len(tasks)
-    M, r = kb._system_L(kb.psi_)
+    M, r = system_L(kb, kb.psi_)
     np.testing.assert_allclose(M, M_L, rtol=1e-10, atol=1e-12)
     np.testing.assert_allclose(r, r_L, rtol=1e-10, atol=1e-12)
 
@@ -145,7 +147,7 @@ def test_systems_equal_the_kronecker_formulas_summed_over_tasks():
         s, gamma, alpha = kb.codes_[t], kb.hessians_[t], kb.alphas_[t]
         M_psi += lift @ np.kron(np.outer(s, s), gamma) @ lift.T / len(tasks)
         r_psi += lift @ (gamma @ np.outer(alpha, s)).reshape(-1, order="F") / len(tasks)
-    M, r = kb._system_psi(group, kb.L_)
+    M, r = system_psi(kb, group, kb.L_)
     np.testing.assert_allclose(M, M_psi, rtol=1e-10, atol=1e-12)
     np.testing.assert_allclose(r, r_psi, rtol=1e-10, atol=1e-12)
 
@@ -179,7 +181,7 @@ def test_exact_solves_zero_the_block_gradient_and_beat_gradient_steps():
 def test_damped_exact_solve_lowers_the_objective_towards_the_block_minimum():
     kb = filled_kb(seed=7, damping=1.0)
     # Damp as strongly as the block's mean curvature, so that one proximal step is far from the minimiser.
-    system, _ = kb._system_L(kb.psi_)
+    system, _ = system_L(kb, kb.psi_)
     kb.set_params(damping=float(np.trace(system)) / system.shape[0])
     target = kb.copy().set_params(damping=0.0)
     target.update_basis("small", update_psi=False)
@@ -229,7 +231,7 @@ def test_lasso_code_satisfies_the_kkt_conditions_of_the_paper_scale():
     for task in kb.tasks:
         code = kb.reencode(task)
         basis = kb.basis(kb.group_of(task))
-        U = _sqrt_factor(kb.hessians_[task])
+        U = sqrt_factor(kb.hessians_[task])
         X, y = U.T @ basis, U.T @ kb.alphas_[task]
         # min ||y − X s||² + μ1 ||s||₁:  2 X_jᵀ(y − X s) = μ1 sign(s_j) if s_j ≠ 0, |2 X_jᵀ(y − X s)| ≤ μ1 else
         corr = 2 * X.T @ (y - X @ code)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from sb3_xdomain import PG, PGELLA, CrossDomainPGELLA, make_suite_stream
-from sb3_xdomain.common.evaluation import jumpstart, policy_gradient_curve
+from sb3_xdomain.cdpgella.evaluation import jumpstart, policy_gradient_curve
 from sb3_xdomain.envs import DOMAINS
 
 BASE = {"learning_rate": 0.3, "normalize_step": True, "sigma": 1.0}
@@ -36,9 +36,9 @@ def _jumpstarts(cls, seeds=range(4)) -> np.ndarray:
         rng = np.random.default_rng(100 + seed)
         for name in model.tasks:
             task = stream.task(name)
-            sampler = model._sampler(task)
+            sampler = model.sampler(task)
             transferred = sampler.sample(model.transferred_weights(name), 1.0, 200, rng).returns.mean()
-            scratch = sampler.sample(np.zeros(model._policy_shape(task)), 1.0, 200, rng).returns.mean()
+            scratch = sampler.sample(np.zeros(model.policy_shape(task)), 1.0, 200, rng).returns.mean()
             values.append(jumpstart(transferred, scratch))
     return np.asarray(values)
 

@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 
 from sb3_xdomain import CrossDomainPGELLA, make_suite_stream
-from sb3_xdomain.common.base_learners import ENAC, Trajectories
-from sb3_xdomain.common.natural_gradient import TrustRegionNAC, sampling_sigma
-from sb3_xdomain.common.random_search import ARS, PerturbedTrajectories
 from sb3_xdomain.common.sampling import make_sampler
 from sb3_xdomain.experiments.learners import first_tasks, run_learner
+from sb3_xdomain.learners import ENAC, Trajectories
+from sb3_xdomain.learners.natural_gradient import TrustRegionNAC, sampling_sigma
+from sb3_xdomain.learners.random_search import ARS, PerturbedTrajectories
 
 N_A, N_X = 2, 3
 
@@ -64,7 +64,7 @@ def test_trust_region_fisher_estimator_is_the_exact_solve():
     batch = random_batch(rng, theta, sigma)
     learner = TrustRegionNAC(estimator="fisher", learn_sigma=False)
     w = learner.natural_gradient(theta, sigma, batch)
-    from sb3_xdomain.common.base_learners import Reinforce
+    from sb3_xdomain.learners import Reinforce
 
     g = Reinforce().gradient(theta, 0.8, batch)  # the same baseline REINFORCE gradient for a shared σ
     np.testing.assert_allclose(per_step_fisher(sigma, batch) @ w, g, rtol=1e-8, atol=1e-10)

@@ -7,6 +7,8 @@ import subprocess
 import sys
 import zipfile
 
+import numpy as np
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 CHECK = """
@@ -51,3 +53,15 @@ def test_wheel_installs_and_imports(tmp_path):
     )
     assert result.returncode == 0, result.stderr
     assert result.stdout.strip().endswith("ok")
+
+
+def test_the_readme_main_command_learns_and_reports(capsys):
+    from sb3_xdomain.__main__ import main
+
+    assert main(["--tasks-per-domain", "1"]) == 0
+    out = capsys.readouterr().out
+    rows = [line.split() for line in out.splitlines() if line[:3] in ("SM-", "DM-", "CP-", "DCP", "Bik", "HC-")]
+    assert len(rows) == 6  # one task of each domain
+    zero, learned = (np.array([float(row[i]) for row in rows]) for i in (2, 3))
+    assert np.mean(learned > zero) >= 5 / 6  # the learned policies beat the zero policy a task starts from
+    assert "mean gain over the zero policy, per domain" in out

@@ -7,8 +7,9 @@ import pytest
 import torch as th
 
 from sb3_xdomain import CrossDomainPGELLA, MultiDomainTaskStream, make_suite_stream
-from sb3_xdomain.common.knowledge_base import KnowledgeBase, _sqrt_factor
 from sb3_xdomain.experiments.heldout import heldout_specs, mean_action_return
+from sb3_xdomain.knowledge import KnowledgeBase
+from sb3_xdomain.knowledge.statistics import sqrt_factor
 
 
 def random_spd(rng: np.random.Generator, dim: int) -> np.ndarray:
@@ -17,7 +18,7 @@ def random_spd(rng: np.random.Generator, dim: int) -> np.ndarray:
 
 
 def centred_lasso_objective(s, alpha, hessian, basis, centre, mu1):
-    residual = _sqrt_factor(hessian).T @ (alpha - basis @ s)
+    residual = sqrt_factor(hessian).T @ (alpha - basis @ s)
     return float(residual @ residual + mu1 * np.abs(s - centre).sum())
 
 
@@ -30,7 +31,7 @@ def test_prior_centred_lasso_is_optimal_by_finite_differences(seed):
     kb = KnowledgeBase(n_components=k, mu1=mu1, lasso_tol=1e-12)
     alpha, hessian = rng.standard_normal(d_g), random_spd(rng, d_g)
     basis, centre = rng.standard_normal((d_g, k)), rng.standard_normal(k)
-    code = kb._encode(alpha, hessian, basis, centre)
+    code = kb.encode(alpha, hessian, basis, centre)
     value = centred_lasso_objective(code, alpha, hessian, basis, centre, mu1)
     eps = 1e-5
     for i in range(k):
@@ -38,7 +39,7 @@ def test_prior_centred_lasso_is_optimal_by_finite_differences(seed):
             moved = code.copy()
             moved[i] += sign * eps
             assert centred_lasso_objective(moved, alpha, hessian, basis, centre, mu1) >= value - 1e-9
-    factor = _sqrt_factor(hessian)
+    factor = sqrt_factor(hessian)
 
     def smooth(s):
         residual = factor.T @ (alpha - basis @ s)
@@ -56,7 +57,7 @@ def test_zero_centre_is_the_papers_lasso():
     rng = np.random.default_rng(3)
     kb = KnowledgeBase(n_components=3)
     alpha, hessian, basis = rng.standard_normal(4), random_spd(rng, 4), rng.standard_normal((4, 3))
-    np.testing.assert_allclose(kb._encode(alpha, hessian, basis, np.zeros(3)), kb._encode(alpha, hessian, basis))
+    np.testing.assert_allclose(kb.encode(alpha, hessian, basis, np.zeros(3)), kb.encode(alpha, hessian, basis))
 
 
 def test_group_mean_prior_is_leave_one_out_and_pulls_codes():

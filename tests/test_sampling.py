@@ -38,3 +38,17 @@ def test_non_finite_rollouts_raise():
     sampler = EpisodeSampler(env, None, False, "SM")
     with pytest.raises(NonFiniteRolloutError, match="NaN or inf"):
         sampler.sample(np.array([[np.nan, 0.0]]), 0.5, 2, np.random.default_rng(0))
+
+
+def test_a_users_wrapper_is_not_skipped_by_the_batched_simulator():
+
+
+    plain = gym.make("xdomain/SimpleMass-v0")
+    assert isinstance(make_sampler(plain, None, False, "sm"), BatchedSampler)  # gym.make's wrappers are transparent
+    scaled = gym.wrappers.TransformObservation(gym.make("xdomain/SimpleMass-v0"), lambda obs: 10.0 * obs,
+                                               plain.observation_space)
+    sampler = make_sampler(scaled, None, False, "sm-scaled")
+    assert isinstance(sampler, EpisodeSampler)
+    batch = sampler.sample(np.zeros((1, 2)), 0.0, 2, np.random.default_rng(0))
+    reference = make_sampler(plain, None, False, "sm").sample(np.zeros((1, 2)), 0.0, 1, np.random.default_rng(0))
+    assert np.max(np.abs(batch.observations)) > 5 * np.max(np.abs(reference.observations))  # the wrapper acted

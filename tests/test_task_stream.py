@@ -35,7 +35,7 @@ def test_groups_from_spec_domains_and_seen_tasks():
     assert set(drawn) == {spec.name for spec in suite}
     assert stream.all_seen and stream.round == 40
     assert stream.seen_tasks == list(dict.fromkeys(drawn))
-    assert stream.current_group == stream.task(drawn[-1]).group
+    assert stream.current_task.group == stream.task(drawn[-1]).group
 
 
 def test_random_order_is_seeded_and_state_round_trips():

@@ -97,9 +97,11 @@ def test_sampler_gives_constructor_arguments(algo):
         assert HYPERPARAMS_CONVERTER[algo](trial.params) == sampled
         model = ZOO_ALGOS[algo]("LinearGaussianPolicy", gym.make(ENV_ID, tasks_per_domain=1), **sampled)
         assert model.sigma == sampled["sigma"]
-    assert {"learning_rate", "sigma"} <= set(sampled)
+    flat = {**sampled, **sampled.get("knowledge_base_kwargs", {}), **sampled.get("base_learner_kwargs", {})}
+    assert {"learning_rate", "sigma", "noise"} <= set(flat)
     if algo != "pg":
-        assert {"n_components", "hessian_weighting", "rollout_from", "update_rule"} <= set(sampled)
+        assert {"n_components", "hessian_weighting", "rollout_from", "update_rule"} <= set(flat)
+        assert "n_components" in sampled["knowledge_base_kwargs"]  # sorted into the constructor's dicts
 
 
 def test_check_hyperparams_messages():

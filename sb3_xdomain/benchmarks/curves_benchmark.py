@@ -40,9 +40,9 @@ def run(iterations: int = 10, seed: int = 0, n_trajectories: int = 100) -> list[
                    normalize_step=False)
         tasks = list(stream.tasks)
         rng = np.random.default_rng(seed)
-        shape = model._policy_shape(tasks[0])
+        shape = model.policy_shape(tasks[0])
         starts = [np.zeros(shape), 0.1 * rng.standard_normal(shape), 0.1 * rng.standard_normal(shape)]
-        samplers = [model._sampler(task) for task in tasks]
+        samplers = [model.sampler(task) for task in tasks]
         learner, sigma = model.base_learner, model.policy.current_sigma
 
         def curves(sampler: Any, start_list: list[np.ndarray], seeds: list[int], learner: Any = learner,

@@ -1,6 +1,6 @@
 """Cost of a knowledge-base round as the number of tasks grows, and the two studies behind its defaults.
 
-``python -m sb3_xdomain.benchmarks.kb_benchmark`` fills a :class:`~sb3_xdomain.common.knowledge_base.KnowledgeBase`
+``python -m sb3_xdomain.benchmarks.kb_benchmark`` fills a :class:`~sb3_xdomain.knowledge.KnowledgeBase`
 with synthetic tasks over six groups (``d_g ∈ {2, 4, 4, 6, 4, 8}``, like the paper's six domains) up to
 T = 10, 100, 1 000 and 10 000 tasks, and at each T times one round (``observe_task`` of a revisited task +
 ``update_basis`` + ``reencode``; median over repeated rounds) and its peak memory (``tracemalloc``), for both
@@ -23,8 +23,8 @@ from typing import Any
 
 import numpy as np
 
-from sb3_xdomain.common.base_learners import ENAC, Trajectories
-from sb3_xdomain.common.knowledge_base import KnowledgeBase
+from sb3_xdomain.knowledge import KnowledgeBase
+from sb3_xdomain.learners import ENAC, Trajectories
 
 GROUP_DIMS = (2, 4, 4, 6, 4, 8)
 TASK_COUNTS = (10, 100, 1_000, 10_000)
@@ -222,7 +222,7 @@ def stream_study(
                     _round_named(kb, f"new{j}", "new", alpha, hessian)
                     seen = np.mean([_relative_error(kb.theta(f"new{m}"), *new[m - 1]) for m in range(1, j + 1)])
                     basis = kb.basis("new")
-                    unseen = np.mean([_relative_error(basis @ kb._encode(a, h, basis), a, h) for a, h in held_out])
+                    unseen = np.mean([_relative_error(basis @ kb.encode(a, h, basis), a, h) for a, h in held_out])
                     results.setdefault((psi_init, variant, j), []).append((float(old_err), float(seen), float(unseen)))
     return [
         {
@@ -317,9 +317,9 @@ def hessian_weighting_study(
         H = neg_hessian(lambda t, A=A, B=B: expected_return(t, A, B), theta)
         trajectories = batch(theta, A, B)
         for weighting, normalized in options:
-            gamma_t = ENAC(hessian_weighting=weighting, normalize_weights=normalized).hessian(sigma, trajectories)
-            norm_g, norm_h = np.linalg.norm(gamma_t), np.linalg.norm(H)
-            cosines[(weighting, normalized)].append(float(np.sum(gamma_t * H) / (norm_g * norm_h)))
+            hessian_t = ENAC(hessian_weighting=weighting, normalize_weights=normalized).hessian(sigma, trajectories)
+            norm_g, norm_h = np.linalg.norm(hessian_t), np.linalg.norm(H)
+            cosines[(weighting, normalized)].append(float(np.sum(hessian_t * H) / (norm_g * norm_h)))
             log_ratios[(weighting, normalized)].append(float(np.log(norm_g / norm_h)))
     return [
         {

@@ -3,8 +3,8 @@ Wall time of one full lifelong round on the paper's suite, split into its parts.
 
 ``python -m sb3_xdomain.benchmarks round [--rounds 60] [--seed 0]`` runs CrossDomainPGELLA on the 18-task suite
 (100 trajectories × 50 steps a round) and prints, per part of the round, the median time and its share:
-sampling the trajectories, the base learner (α_t, Γ_t), recording them in the knowledge base, the L/Ψ update and
-the Lasso re-encoding.
+sampling the trajectories, the base learner (α_t, Γ_t) with their record in the knowledge base, the L/Ψ update
+and the Lasso re-encoding — the public methods :meth:`~sb3_xdomain.CrossDomainPGELLA.learn` calls.
 """
 
 from __future__ import annotations
@@ -32,36 +32,25 @@ def run(
         "LinearGaussianPolicy", make_suite_stream(suite_seed=seed), n_trajectories=n_trajectories, seed=seed,
         knowledge_sharing=sharing,
     )
-    model.set_logger(configure(None, []))
-    model._setup_learn(rounds * n_trajectories * 50)
     timings: dict[str, list[float]] = defaultdict(list)
     stream = model.task_stream
     assert stream is not None
+    model.set_logger(configure(None, []))
     for _ in range(rounds):
         task = stream.next_task()
-        shape = model._policy_shape(task)
-        sampler = model._sampler(task)
         start = time.perf_counter()
-        weights = model.exploration_weights(task)
-        trajectories = sampler.sample(weights, model.policy.current_sigma, model.n_trajectories, model._rng)
+        sample = model.sample_round(task)
         sampled = time.perf_counter()
-        result = model.base_learner.step(weights, model.policy.current_sigma, trajectories)
-        learned = time.perf_counter()
-        model._register_task(task)
-        model.knowledge.observe(task.name, task.group, shape, result)
-        model._pending_basis_groups.append(task.group)
-        model._pending_reencode.append(task.name)
-        observed = time.perf_counter()
+        model.record_round(task, sample)
+        recorded = time.perf_counter()
         model.update_knowledge_basis()
         updated = time.perf_counter()
         model.reencode_pending_tasks()
         encoded = time.perf_counter()
-        model._n_updates += 1
         for part, seconds in (
             ("sample trajectories", sampled - start),
-            ("base learner (alpha, Gamma)", learned - sampled),
-            ("record in knowledge base", observed - learned),
-            ("update L and Psi", updated - observed),
+            ("base learner + record", recorded - sampled),
+            ("update L and Psi", updated - recorded),
             ("Lasso re-encoding", encoded - updated),
             ("total", encoded - start),
         ):
@@ -77,7 +66,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--sharing", default="cross_domain", choices=["cross_domain", "per_domain", "none"])
     args = parser.parse_args(argv)
     timings = run(args.rounds, args.seed, args.n_trajectories, args.sharing)
-    update_parts = ("record in knowledge base", "update L and Psi", "Lasso re-encoding")
+    update_parts = ("update L and Psi", "Lasso re-encoding")
     timings["knowledge-base update (all)"] = list(np.sum([timings[part] for part in update_parts], axis=0))
     medians = {part: float(np.median(values)) for part, values in timings.items()}
     means = {part: float(np.mean(values)) for part, values in timings.items()}

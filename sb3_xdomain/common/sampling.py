@@ -3,12 +3,16 @@
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections import deque
+from collections.abc import Sequence
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from stable_baselines3.common.monitor import Monitor
 
-from sb3_xdomain.common.base_learners import Trajectories
+from sb3_xdomain.common.trajectories import Trajectories
+from sb3_xdomain.envs import stack_tasks
 from sb3_xdomain.envs.compiled import rollout as compiled_rollout
 
 
@@ -42,11 +46,38 @@ class NonFiniteRolloutError(ValueError):
     """A task produced NaN or inf in its observations or rewards."""
 
 
+class RolloutScaleError(ValueError):
+    """A task's observations or rewards are too large for the knowledge base's statistics."""
+
+
+#: The largest observation and per-step reward magnitudes a task may produce. Γ_t and the group statistics are
+#: sums of products x xᵀ and of returns times scores: an environment whose states reach 1e100 overflows them or,
+#: short of that, makes the shared solve of L ill-conditioned for every other task. The benchmark's largest are
+#: about 5e3 (the bicycle's states) and 1e4 (its per-step cost), far inside these limits.
+MAX_OBSERVATION = 1e6
+MAX_REWARD = 1e8
+
+
+def _check_scale(name: str, what: str, values: np.ndarray, valid: np.ndarray, limit: float) -> None:
+    magnitude = np.abs(values) if values.ndim == valid.ndim else np.abs(values).max(axis=-1)
+    big = (magnitude > limit) & valid
+    if big.any():
+        trajectory, step = (int(i) for i in np.argwhere(big)[0])
+        raise RolloutScaleError(
+            f"Task {name!r} returned {what} of magnitude {float(magnitude[trajectory, step]):.3g} (trajectory "
+            f"{trajectory}, step {step}); the knowledge base supports |{what}| up to {limit:.0e}. Rescale the "
+            "environment (e.g. gymnasium.wrappers.TransformObservation / TransformReward with a fixed factor, or "
+            "units that keep states and costs near 1). Nothing was learned from this batch."
+        )
+
+
 def _check_finite(name: str, observations: np.ndarray, rewards: np.ndarray, mask: np.ndarray | None) -> None:
     # Fast path (the full check costs more than a compiled rollout): a sum is finite only if all its terms are; a
     # NaN or inf term, masked-out padding or a sum that overflowed takes the full check below.
     with np.errstate(all="ignore"):
-        if np.isfinite(np.sum(observations)) and np.isfinite(np.sum(rewards)):
+        if (np.isfinite(np.sum(observations)) and np.isfinite(np.sum(rewards))
+                and np.max(np.abs(observations), initial=0.0) <= MAX_OBSERVATION
+                and np.max(np.abs(rewards), initial=0.0) <= MAX_REWARD):
             return
     valid = np.ones(rewards.shape, dtype=bool) if mask is None else mask
     bad_obs = ~np.all(np.isfinite(observations), axis=-1) & valid
@@ -59,6 +90,9 @@ def _check_finite(name: str, observations: np.ndarray, rewards: np.ndarray, mask
                 "Check the environment's parameters and dynamics (an exploding state, a division by zero), or lower "
                 "the exploration noise sigma. Nothing was learned from this batch; the knowledge base is unchanged."
             )
+    with np.errstate(all="ignore"):
+        _check_scale(name, "observations", np.where(valid[..., None], observations, 0.0), valid, MAX_OBSERVATION)
+        _check_scale(name, "rewards", np.where(valid, rewards, 0.0), valid, MAX_REWARD)
 
 
 class TrajectorySampler(ABC):
@@ -199,8 +233,22 @@ class BatchedSampler(TrajectorySampler):
 class EpisodeSampler(TrajectorySampler):
     """
     The fallback for any Gymnasium environment: runs the N episodes one after another on the task's env, padding
-    shorter (terminated) episodes with a mask.
+    shorter (terminated) episodes with a mask. It keeps each episode's final ``info["is_success"]`` (``None`` where
+    the env gives none) until :meth:`take_successes`, for SB3's ``rollout/success_rate``.
     """
+
+    #: The most ``is_success`` values kept between two :meth:`take_successes` (a sampler used without one).
+    MAX_KEPT_SUCCESSES = 100_000
+
+    def __init__(self, env: gym.Env, horizon: int | None, use_bias: bool, name: str) -> None:
+        super().__init__(env, horizon, use_bias, name)
+        self._successes: deque[Any] = deque(maxlen=self.MAX_KEPT_SUCCESSES)
+
+    def take_successes(self) -> list[Any]:
+        """The final ``info["is_success"]`` of every episode sampled since the last call, in order (then forgotten)."""
+        successes = list(self._successes)
+        self._successes.clear()
+        return successes
 
     def sample(self, theta: np.ndarray, sigma: float, n_trajectories: int, rng: np.random.Generator) -> Trajectories:
         n_x, n_a, horizon = theta.shape[1], theta.shape[0], self.horizon
@@ -209,7 +257,7 @@ class EpisodeSampler(TrajectorySampler):
         rewards = np.zeros((n_trajectories, horizon))
         mask = np.zeros((n_trajectories, horizon), dtype=bool)
         for i in range(n_trajectories):
-            observation, _ = self.env.reset(seed=int(rng.integers(2**31 - 1)))
+            observation, info = self.env.reset(seed=int(rng.integers(2**31 - 1)))
             for step in range(horizon):
                 x = policy_features(np.asarray(observation, dtype=np.float64), self.use_bias)
                 if not np.all(np.isfinite(x)):
@@ -217,20 +265,111 @@ class EpisodeSampler(TrajectorySampler):
                     break
                 action = theta @ x + sigma * rng.standard_normal(n_a)
                 features[i, step], actions[i, step], mask[i, step] = x, action, True
-                observation, reward, terminated, truncated, _ = self.env.step(
+                observation, reward, terminated, truncated, info = self.env.step(
                     np.clip(action, self.action_low, self.action_high)
                 )
                 rewards[i, step] = float(reward)
                 if terminated or truncated:
                     break
+            self._successes.append(info.get("is_success"))
         trajectories = Trajectories(features, actions, rewards, None if mask.all() else mask)
         _check_finite(self.name, features, rewards, trajectories.mask)
         return trajectories
 
 
+class CannotStackError(Exception):
+    """The samplers cannot be stepped together (not batched, different lengths or features, an early termination
+    or a non-finite value): sample each policy with its own sampler instead."""
+
+
+def stack_samplers(samplers: Sequence[TrajectorySampler], n_trajectories: int) -> Any:
+    """
+    The simulator that steps ``n_trajectories`` rows for each of ``samplers`` (one per policy) in one call: the
+    task's own env when all policies are on one task, else :func:`sb3_xdomain.envs.stack_tasks` of their envs.
+
+    :raises CannotStackError: When the policies cannot be stepped together (not batched samplers, different
+        trajectory lengths or features, or envs :func:`~sb3_xdomain.envs.stack_tasks` refuses).
+    """
+    if not all(isinstance(sampler, BatchedSampler) for sampler in samplers):
+        raise CannotStackError
+    first = samplers[0]
+    if any(s.horizon != first.horizon or s.use_bias != first.use_bias for s in samplers):
+        raise CannotStackError
+    systems = [sampler.env.unwrapped for sampler in samplers]
+    if all(system is systems[0] for system in systems):
+        return systems[0]
+    try:
+        return stack_tasks(systems, [n_trajectories] * len(systems))
+    except (ValueError, AttributeError):
+        raise CannotStackError from None
+
+
+def sample_stacked_tasks(
+    system: Any,
+    samplers: Sequence[TrajectorySampler],
+    weights: Sequence[np.ndarray],
+    sigma: float,
+    n_trajectories: int,
+    rngs: Sequence[np.random.Generator],
+) -> list[Trajectories]:
+    """
+    :meth:`BatchedSampler.sample` for several policies (on one task or on several tasks of one domain), in one
+    simulator call per step, or in one compiled call for the whole rollout.
+
+    Each policy draws its start states (from its own task) and noise from its own generator exactly as
+    ``BatchedSampler.sample`` does, and the simulator is row-wise (bit-identical whatever the batch size and
+    whichever tasks share it, see ``sb3_xdomain.envs.core``), so every batch equals the one
+    ``samplers[i].sample(weights[i], sigma, n_trajectories, rngs[i])`` would give.
+
+    :param system: :func:`stack_samplers` of ``samplers``.
+    :raises CannotStackError: On an early termination or a non-finite value (the per-policy sampler then raises
+        its own, explanatory error); the generators have advanced.
+    """
+    n_policies, n, horizon = len(weights), n_trajectories, samplers[0].horizon
+    n_a, n_x = weights[0].shape
+    starts, noises = [], []
+    for policy_sampler, rng in zip(samplers, rngs):
+        starts.append(policy_sampler.env.unwrapped.batch_reset(n, rng))
+        noises.append(rng.standard_normal((horizon, n, n_a)))
+    observation = np.concatenate(starts)
+    noise = np.concatenate(noises, axis=1)  # (horizon, n_policies * n, n_a)
+    stacked = np.stack(weights)  # (n_policies, n_a, n_x)
+    use_bias = samplers[0].use_bias
+    compiled = compiled_rollout(system, observation, noise, stacked, sigma, use_bias)
+    if compiled is None:
+        features, actions, rewards, mask = numpy_rollout(system, observation, noise, stacked, sigma, use_bias)
+        if not mask.all():  # the benchmark never terminates early; other envs take the per-policy path
+            raise CannotStackError
+    else:  # the kernels' domains never terminate early
+        features, actions, rewards = compiled
+    features = features.reshape(n_policies, n, horizon, n_x)
+    actions = actions.reshape(n_policies, n, horizon, n_a)
+    rewards_split = rewards.reshape(n_policies, n, horizon)
+    batches = []
+    for i in range(n_policies):
+        if not (np.all(np.isfinite(features[i])) and np.all(np.isfinite(rewards_split[i]))):
+            raise CannotStackError
+        batches.append(Trajectories(features[i], actions[i], rewards_split[i], None))
+    return batches
+
+
+#: Wrappers that do not change what the policy sees or the rewards it gets: the batched simulator may stand in for
+#: an env wrapped only in these (``gym.make`` adds them).
+TRANSPARENT_WRAPPERS: tuple[type, ...] = (gym.wrappers.TimeLimit, gym.wrappers.OrderEnforcing,
+                                          gym.wrappers.PassiveEnvChecker, Monitor)
+
+
 def make_sampler(env: gym.Env, horizon: int | None, use_bias: bool, name: str) -> TrajectorySampler:
-    """The batched sampler where the environment supports it, the episode-by-episode one otherwise."""
-    system = env.unwrapped
+    """
+    The batched sampler where the environment supports it, the episode-by-episode one otherwise. A user's wrapper
+    (one that transforms observations, actions or rewards) makes the env episode-by-episode: the batched simulator
+    would step the unwrapped system and silently skip the wrapper.
+    """
+    system, layer = env.unwrapped, env
+    while isinstance(layer, gym.Wrapper):
+        if not isinstance(layer, TRANSPARENT_WRAPPERS):
+            return EpisodeSampler(env, horizon, use_bias, name)
+        layer = layer.env
     if hasattr(system, "batch_reset") and hasattr(system, "batch_step"):
         return BatchedSampler(env, horizon, use_bias, name)
     return EpisodeSampler(env, horizon, use_bias, name)

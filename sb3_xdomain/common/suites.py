@@ -5,6 +5,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import gymnasium as gym
+from gymnasium.envs.registration import WrapperSpec
+from stable_baselines3.common.monitor import Monitor
 
 from sb3_xdomain.common.task_stream import MultiDomainTaskStream
 
@@ -56,11 +58,26 @@ def make_suite_stream(
     return MultiDomainTaskStream(specs, seed=suite_seed if order_seed is None else order_seed, order=order)
 
 
+class StreamMonitor(Monitor, gym.utils.RecordConstructorArgs):
+    """
+    SB3's Monitor, added last by ``gym.make`` to the stream ids, so that SB3's ``evaluate_policy`` reads each
+    episode's return from ``info["episode"]`` instead of warning about a missing Monitor. It sees only the
+    Gymnasium view's episodes (evaluation, ``enjoy``); recording its (no) arguments keeps ``gym.make(env.spec)``
+    working.
+    """
+
+    def __init__(self, env: gym.Env) -> None:
+        gym.utils.RecordConstructorArgs.__init__(self)
+        Monitor.__init__(self, env)
+
+
 def register_suites() -> None:
     """Register ``xdomain/PaperSuite-v0`` and one ``xdomain/<Domain>Suite-v0`` per domain (idempotent)."""
     entry_point = "sb3_xdomain.common.suites:make_suite_stream"
+    monitor = (WrapperSpec("StreamMonitor", "sb3_xdomain.common.suites:StreamMonitor", {}),)
     if PAPER_SUITE_ID not in gym.registry:
-        gym.register(PAPER_SUITE_ID, entry_point=entry_point, disable_env_checker=True)
+        gym.register(PAPER_SUITE_ID, entry_point=entry_point, disable_env_checker=True, additional_wrappers=monitor)
     for domain, env_id in DOMAIN_SUITE_IDS.items():
         if env_id not in gym.registry:
-            gym.register(env_id, entry_point=entry_point, kwargs={"domains": (domain,)}, disable_env_checker=True)
+            gym.register(env_id, entry_point=entry_point, kwargs={"domains": (domain,)}, disable_env_checker=True,
+                         additional_wrappers=monitor)

@@ -146,6 +146,14 @@ class MultiDomainTaskStream(gym.Env[np.ndarray, np.ndarray]):
     followed by the task's index; actions are padded likewise, and only the task's first ``action_dim`` entries
     are used. Learning never uses the padding: each task keeps its own spaces.
 
+    Seeding the Gymnasium view: ``reset(seed=s)`` rewinds the episode cycle to the first task and reseeds the
+    stream's ``np_random``, which draws the seed of every episode's reset of the task's own environment. A seeded
+    reset is therefore a function of the seed alone — the same task, the same observation and, for the same
+    actions, the same steps — and the unseeded resets after it continue the cycle deterministically, as Gymnasium's
+    ``check_env`` requires. The generator behind :meth:`next_task` (the ``seed`` argument) is a different one,
+    which ``reset`` never touches: the lifelong order, and all a learner learns from it, do not depend on how (or
+    whether) the Gymnasium view was reset.
+
     :param tasks: The initial tasks (see :data:`TaskLike`); an iterable of ``TaskSpec`` (e.g.
         ``sb3_xdomain.envs.make_paper_suite(seed=0)``) gives each task its suite name and domain.
     :param seed: Seed of the generator that draws the lifelong task order.
@@ -176,7 +184,6 @@ class MultiDomainTaskStream(gym.Env[np.ndarray, np.ndarray]):
         if isinstance(order, str) and order not in ("random", "cycle"):
             raise ValueError(f"order must be 'random', 'cycle' or a sequence of task indices/names, not {order!r}.")
         self.order = order if isinstance(order, str) else list(order)
-        self.seed_value = seed
         self._order_rng = np.random.default_rng(seed)
         self._round = 0
         self._current: Task | None = None
@@ -244,10 +251,6 @@ class MultiDomainTaskStream(gym.Env[np.ndarray, np.ndarray]):
         self._by_name[name] = new_task
         return new_task
 
-    def add_tasks(self, tasks: Iterable[TaskLike]) -> list[Task]:
-        """Add several tasks; see :meth:`add_task`."""
-        return [self.add_task(task) for task in tasks]
-
     def _derive_group(self, env: gym.Env, env_class: type) -> str:
         for group, (obs_space, act_space, cls) in self._group_spaces.items():
             if cls is env_class and env.observation_space == obs_space and env.action_space == act_space:
@@ -291,10 +294,6 @@ class MultiDomainTaskStream(gym.Env[np.ndarray, np.ndarray]):
     def current_task(self) -> Task | None:
         """The task of the current round (``None`` before the first :meth:`next_task`)."""
         return self._current
-
-    @property
-    def current_group(self) -> str | None:
-        return None if self._current is None else self._current.group
 
     @property
     def round(self) -> int:
@@ -367,9 +366,21 @@ class MultiDomainTaskStream(gym.Env[np.ndarray, np.ndarray]):
         return padded
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
+        """
+        Start an episode of the next task of the episode cycle (or of ``options["task"]``) on the padded view.
+
+        :param seed: Rewinds the episode cycle to the first task and reseeds ``np_random`` (the task envs' reset
+            seeds), so that the episode depends on the seed alone; the lifelong order of :meth:`next_task` is a
+            separate generator and does not change.
+        :param options: ``{"task": index or name}`` picks the episode's task (the cycle does not advance).
+        :return: The padded observation and the info (with the task's ``"task"`` name, ``"task_index"``, ``"group"``).
+        """
         super().reset(seed=seed)
         if not self.tasks:
             raise RuntimeError("The stream has no tasks: add some with add_task() first.")
+        if seed is not None:
+            # Where the cycle stood depends on earlier episodes; a seeded reset must not.
+            self._episode_cursor = 0
         if options and "task" in options:
             task = self.task(options["task"])
         else:

@@ -36,10 +36,17 @@ import numpy as np
 from sb3_xdomain.common.task_stream import MultiDomainTaskStream, Task
 from sb3_xdomain.envs import TaskSpec, make_paper_suite
 from sb3_xdomain.envs.transformed import TransformedObservationEnv, random_coordinates
-from sb3_xdomain.experiments.config import apply_overrides, hyperparams_of, load_config, make_protocol
+from sb3_xdomain.experiments.config import (
+    add_config_arguments,
+    apply_overrides,
+    hyperparams_of,
+    load_config,
+    make_protocol,
+)
 from sb3_xdomain.experiments.heldout import mean_action_return
 from sb3_xdomain.experiments.protocol import Protocol, learn_until_all_seen, make_model
 from sb3_xdomain.experiments.results import t_interval, write_csv_atomic, write_text_atomic
+from sb3_xdomain.experiments.runner import add_runner_arguments, run_jobs
 
 ACID_METHODS = ("CrossDomainPGELLA", "CrossDomainPGELLA-alone", "PGELLA", "PG", "DomainMean")
 HEADER = ("domain", "method", "n_trajectories", "return_mean", "ci_low", "ci_high", "n_seeds")
@@ -129,21 +136,18 @@ def run_acid_seed(seed: int, settings: dict[str, Any]) -> np.ndarray:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from joblib import Parallel, delayed
-
     parser = argparse.ArgumentParser(prog="python -m sb3_xdomain.experiments.acid", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--domain", default="CP")
     parser.add_argument("--seeds", type=int, default=10)
     parser.add_argument("--seed-offset", type=int, default=0)
-    parser.add_argument("--jobs", type=int, default=1)
+    add_runner_arguments(parser)
     parser.add_argument("--original-tasks", type=int, default=6)
     parser.add_argument("--family-tasks", type=int, default=2)
     parser.add_argument("--new-tasks", type=int, default=3)
     parser.add_argument("--n-extra", type=int, default=2)
     parser.add_argument("--n-values", type=int, nargs="+", default=[0, 10, 20])
-    parser.add_argument("--hyperparams", default=None)
-    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE")
+    add_config_arguments(parser)
     parser.add_argument("--n-trajectories", type=int, default=None)
     parser.add_argument("--out", required=True)
     args = parser.parse_args(argv)
@@ -156,7 +160,8 @@ def main(argv: list[str] | None = None) -> int:
                 "new_tasks": args.new_tasks, "n_extra": args.n_extra, "n_values": args.n_values,
                 "hyperparams": hyperparams_of(config), "protocol": protocol.as_dict()}
     seeds = list(range(args.seed_offset, args.seed_offset + args.seeds))
-    results = Parallel(n_jobs=args.jobs)(delayed(run_acid_seed)(s, settings) for s in seeds)
+    results = run_jobs(run_acid_seed, [{"seed": s, "settings": settings} for s in seeds], args.jobs, args.backend,
+                       args.scheduler, description="seeds", verbose=False)
     values = np.stack([r.mean(axis=1) for r in results])  # (n_seeds, n_methods, n_values)
     mean, low, high = t_interval(values)
     rows = [(args.domain, method, n, mean[m, p], low[m, p], high[m, p], len(seeds))

@@ -50,23 +50,43 @@ steps are ``max(--max-steps, budget)``).
 from __future__ import annotations
 
 import argparse
-import concurrent.futures
 import json
 import multiprocessing
 import pathlib
 import platform
 import sys
 import time
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
-from sb3_xdomain.common.callbacks import StopTrainingWhenAllTasksSeen
+from sb3_xdomain.cdpgella.callbacks import StopTrainingWhenAllTasksSeen
 from sb3_xdomain.common.sampling import policy_features
+from sb3_xdomain.experiments.compare_tables import (  # noqa: F401 (part of this module's API)
+    BASELINES,
+    CACHE_VERSION,
+    COMPARE_HEADER,
+    EVAL_SEED,
+    HISTORY_HEADER,
+    LIFELONG,
+    METHODS,
+    MODES,
+    N_EVAL,
+    NOISE_SEED,
+    PACKAGES,
+    PAIRED_HEADER,
+    STEPS_HEADER,
+    Comparison,
+    steps_to_reach,
+    summary_markdown,
+    summary_rows,
+    value_at,
+    write_outputs,
+)
 from sb3_xdomain.experiments.config import (
+    add_config_arguments,
     apply_overrides,
     default_hyperparams_path,
     fingerprint,
@@ -75,26 +95,9 @@ from sb3_xdomain.experiments.config import (
     make_protocol,
 )
 from sb3_xdomain.experiments.protocol import Protocol, make_model
-from sb3_xdomain.experiments.reproduce import limit_threads, package_versions
-from sb3_xdomain.experiments.results import t_interval, write_csv_atomic, write_text_atomic
-
-#: The lifelong learner; it always runs (its lifelong phase sets the budgets).
-LIFELONG = "CrossDomainPGELLA"
-#: The methods that learn each task alone, and their settings (PPO: ``policy_kwargs``).
-BASELINES: dict[str, dict[str, Any]] = {"PPO-MLP": {}, "PPO-linear": {"net_arch": []}, "ARS": {}}
-METHODS: tuple[str, ...] = (LIFELONG, *BASELINES)
-#: How each policy is evaluated: its mean action, and a draw from the policy it explores with.
-MODES: tuple[str, ...] = ("mean_action", "stochastic")
-#: Start states of every evaluation (seed of their generator), and the seed of the stochastic policies' noise.
-N_EVAL, EVAL_SEED, NOISE_SEED = 100, 12345, 54321
-PACKAGES = ("sb3-xdomain", "stable-baselines3", "sb3-contrib", "gymnasium", "numpy", "scipy", "torch")
-#: Changes when what a cached result holds changes.
-CACHE_VERSION = 1
-
-COMPARE_HEADER = ("domain", "method", "steps", "return_mean", "ci_low", "ci_high", "n_seeds")
-STEPS_HEADER = ("domain", "method", "target_method", "median_steps", "n_reached", "n_seeds")
-PAIRED_HEADER = ("domain", "comparison", "mode", "mean", "ci_low", "ci_high", "n_seeds")
-HISTORY_HEADER = ("seed", "domain", "task", "method", "steps", "return_mean_action", "return_stochastic")
+from sb3_xdomain.experiments.provenance import git_revision, package_versions
+from sb3_xdomain.experiments.results import write_text_atomic
+from sb3_xdomain.experiments.runner import add_runner_arguments, limit_threads, run_jobs
 
 #: ``act(observations, rng)``: the mean actions with ``rng=None``, else a draw of the stochastic policy.
 Actor = Callable[[np.ndarray, "np.random.Generator | None"], np.ndarray]
@@ -141,26 +144,6 @@ def linear_actor(theta: np.ndarray, sigma: float, use_bias: bool = False) -> Act
     return act
 
 
-def value_at(history: Sequence[Sequence[float]], steps: float, column: int = 1) -> float:
-    """The last evaluation at or before ``steps`` (the policy the method had then); ``history`` is sorted."""
-    value = float("nan")
-    for row in history:
-        if row[0] > steps:
-            break
-        value = float(row[column])
-    return value
-
-
-def steps_to_reach(history: Sequence[Sequence[float]], target: float, limit: float, column: int = 1) -> float:
-    """The first evaluation's steps (at most ``limit``) whose return is at least ``target``; ``inf`` if none."""
-    for row in history:
-        if row[0] > limit:
-            break
-        if row[column] >= target:
-            return float(row[0])
-    return float("inf")
-
-
 # ---------------------------------------------------------------------------------------------------- the runs
 def suite_specs(seed: int, protocol: Protocol) -> list[Any]:
     """The seed's task specs with the protocol's horizon (each builds a fresh env of its task)."""
@@ -190,7 +173,7 @@ class _VisitRecorder(BaseCallback):
         return True
 
     def _on_rollout_end(self) -> None:
-        name = self.model._last_round["task"]  # type: ignore[attr-defined]
+        name = self.model.last_round["task"]
         if name in self.envs:
             model = self.model
             actor = linear_actor(model.transferred_weights(name), model.policy.current_sigma, model.policy.use_bias)
@@ -231,12 +214,12 @@ def run_lifelong(seed: int, config: dict[str, Any], tasks_per_domain: int, max_s
         task = stream.task(name)
         visits = int(model.knowledge.visits.get(name, 0))
         budget = visits * round_steps
-        zeros = np.zeros(model._policy_shape(task))
+        zeros = np.zeros(model.policy_shape(task))
         history = [[0, *evaluate(task.env, linear_actor(zeros, sigma, use_bias))]]
         history += [row for row in recorder.history[name] if row[0] < budget]
         weights = model.transferred_weights(name) if visits else zeros
         history.append([budget, *evaluate(task.env, linear_actor(weights, sigma, use_bias))])
-        sampler = model._sampler(task)
+        sampler = model.sampler(task)
         rng = np.random.default_rng(np.random.SeedSequence([seed, position, 13]))
         steps, step_sigma = budget, sigma
         while steps < max(max_steps, budget):
@@ -367,39 +350,54 @@ def _task_steps(lifelong: dict[str, Any], max_steps: int) -> dict[str, int]:
 
 
 # ---------------------------------------------------------------------------------------------------- main
-@dataclass
-class Comparison:
-    """
-    What a run of the command computed (or read from its cache).
+class _Cache:
+    """The per-run cache of ``OUT/seeds``: each lifelong seed and each (seed, baseline) under its fingerprint."""
 
-    :param seeds: The seeds.
-    :param methods: The methods reported, in order.
-    :param lifelong: Per seed, :func:`run_lifelong`'s result.
-    :param baselines: Per (seed, method), :func:`run_baseline`'s result.
-    :param computed: The runs computed by this invocation (``"<method>_<seed>"``); ``reused``: read from the cache.
-    """
+    def __init__(self, out: pathlib.Path, config: dict[str, Any], protocol: Protocol, tasks_per_domain: int,
+                 max_steps: int, result: Comparison, baselines: list[str]) -> None:
+        self.out, self.config, self.protocol = out, config, protocol
+        self.tasks_per_domain, self.max_steps = tasks_per_domain, max_steps
+        self.result, self.baselines = result, baselines
 
-    seeds: list[int]
-    methods: list[str]
-    lifelong: dict[int, dict[str, Any]] = field(default_factory=dict)
-    baselines: dict[tuple[int, str], dict[str, Any]] = field(default_factory=dict)
-    computed: list[str] = field(default_factory=list)
-    reused: list[str] = field(default_factory=list)
+    def _lifelong_key(self, seed: int) -> tuple[str, dict[str, Any]]:
+        settings = _lifelong_settings(seed, self.config, self.tasks_per_domain, self.max_steps)
+        return fingerprint(settings), settings
 
-    def records(self) -> list[dict[str, Any]]:
-        """One record per seed, task and method: its budget, its history and its returns at the budget."""
-        out = []
-        for seed in self.seeds:
-            lifelong = {task["task"]: task for task in self.lifelong[seed]["tasks"]}
-            for method in self.methods:
-                tasks = lifelong.values() if method == LIFELONG else self.baselines[seed, method]["tasks"]
-                for task in tasks:
-                    budget = int(lifelong[task["task"]]["budget"])
-                    history = task["history"]
-                    out.append({"seed": seed, "domain": task["domain"], "task": task["task"], "method": method,
-                                "budget": budget, "history": history,
-                                **{mode: value_at(history, budget, 1 + m) for m, mode in enumerate(MODES)}})
-        return out
+    def _baseline_key(self, seed: int, method: str) -> tuple[str, dict[str, Any]]:
+        steps = _task_steps(self.result.lifelong[seed], self.max_steps)
+        settings = _baseline_settings(method, seed, self.protocol, steps)
+        return fingerprint(settings), settings
+
+    def reuse_lifelong(self, seed: int) -> bool:
+        """Read a cached lifelong seed (and its cached baselines); whether there was one."""
+        value = _load(_cache_file(self.out, seed, LIFELONG), self._lifelong_key(seed)[0])
+        if value is None:
+            return False
+        self.result.lifelong[seed] = value
+        self.result.reused.append(f"{LIFELONG}_{seed}")
+        return True
+
+    def keep_lifelong(self, seed: int, value: dict[str, Any]) -> None:
+        key, settings = self._lifelong_key(seed)
+        self.result.lifelong[seed] = _save(_cache_file(self.out, seed, LIFELONG), key, settings, value)
+        self.result.computed.append(f"{LIFELONG}_{seed}")
+
+    def baselines_to_run(self, seed: int) -> list[str]:
+        """The baselines of a seed not in the cache (the cached ones are read into the result)."""
+        todo = []
+        for method in self.baselines:
+            cached = _load(_cache_file(self.out, seed, method), self._baseline_key(seed, method)[0])
+            if cached is None:
+                todo.append(method)
+            else:
+                self.result.baselines[seed, method] = cached
+                self.result.reused.append(f"{method}_{seed}")
+        return todo
+
+    def keep_baseline(self, seed: int, method: str, value: dict[str, Any]) -> None:
+        key, settings = self._baseline_key(seed, method)
+        self.result.baselines[seed, method] = _save(_cache_file(self.out, seed, method), key, settings, value)
+        self.result.computed.append(f"{method}_{seed}")
 
 
 def make_parser(prog: str = "python -m sb3_xdomain.experiments.compare") -> argparse.ArgumentParser:
@@ -408,12 +406,9 @@ def make_parser(prog: str = "python -m sb3_xdomain.experiments.compare") -> argp
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seeds", type=int, default=3, help="Number of seeds (suite, order and learners' seeds).")
     parser.add_argument("--seed-offset", type=int, default=0, help="First seed.")
-    parser.add_argument("--jobs", type=int, default=1, help="Worker processes (seeds and methods run in parallel).")
+    add_runner_arguments(parser, "Worker processes (seeds and methods run in parallel).")
     parser.add_argument("--out", required=True, help="Output folder.")
-    parser.add_argument("--hyperparams", default=None,
-                        help=f"Hyperparameter yaml (default: the packaged {default_hyperparams_path().name}).")
-    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                        help="Override a hyperparameter, as in reproduce (e.g. common.learning_rate=0.05).")
+    add_config_arguments(parser)
     parser.add_argument("--methods", nargs="+", choices=METHODS, default=list(METHODS),
                         help="The methods to compare (CrossDomainPGELLA always runs: it sets the budgets).")
     parser.add_argument("--tasks-per-domain", type=int, default=1, help="Compared tasks of each domain (the first).")
@@ -443,82 +438,26 @@ def run(args: argparse.Namespace) -> Comparison:
     baselines = [m for m in methods if m != LIFELONG]
     result = Comparison(seeds=seeds, methods=methods)
 
-    def lifelong_key(seed: int) -> tuple[str, dict[str, Any]]:
-        settings = _lifelong_settings(seed, config, args.tasks_per_domain, args.max_steps)
-        return fingerprint(settings), settings
-
-    def baseline_key(seed: int, method: str) -> tuple[str, dict[str, Any]]:
-        settings = _baseline_settings(method, seed, protocol, _task_steps(result.lifelong[seed], args.max_steps))
-        return fingerprint(settings), settings
-
-    def lifelong_done(seed: int, value: dict[str, Any] | None = None) -> list[tuple[int, str]]:
-        """Keep a lifelong seed; returns the baselines of it still to run."""
-        key, settings = lifelong_key(seed)
-        if value is None:
-            value = _load(_cache_file(out, seed, LIFELONG), key)
-            if value is None:
-                return []
-            result.reused.append(f"{LIFELONG}_{seed}")
-        else:
-            value = _save(_cache_file(out, seed, LIFELONG), key, settings, value)
-            result.computed.append(f"{LIFELONG}_{seed}")
-        result.lifelong[seed] = value
-        todo = []
-        for method in baselines:
-            cached = _load(_cache_file(out, seed, method), baseline_key(seed, method)[0])
-            if cached is None:
-                todo.append((seed, method))
-            else:
-                result.baselines[seed, method] = cached
-                result.reused.append(f"{method}_{seed}")
-        return todo
-
-    def baseline_done(seed: int, method: str, value: dict[str, Any]) -> None:
-        key, settings = baseline_key(seed, method)
-        result.baselines[seed, method] = _save(_cache_file(out, seed, method), key, settings, value)
-        result.computed.append(f"{method}_{seed}")
-
-    def baseline_job(seed: int, method: str) -> tuple[Any, ...]:
-        return run_baseline, method, seed, protocol.as_dict(), _task_steps(result.lifelong[seed], args.max_steps)
-
-    ready = [job for seed in seeds for job in lifelong_done(seed)]
-    missing = [seed for seed in seeds if seed not in result.lifelong]
+    cache = _Cache(out, config, protocol, args.tasks_per_domain, args.max_steps, result, baselines)
+    missing = [seed for seed in seeds if not cache.reuse_lifelong(seed)]
+    todo = [(seed, method) for seed in seeds if seed not in missing for method in cache.baselines_to_run(seed)]
     if result.reused:
         n_seeds = sum(name.startswith(LIFELONG) for name in result.reused)
         print(f"Reusing {n_seeds} cached seed(s) and {len(result.reused) - n_seeds} cached (seed, method) run(s) "
               f"from {out / 'seeds'}.", file=sys.stderr, flush=True)
-    if args.jobs <= 1:
-        for seed, method in ready:
-            baseline_done(seed, method, run_baseline(*baseline_job(seed, method)[1:]))
-        for seed in missing:
-            for seed_, method in lifelong_done(seed, run_lifelong(seed, config, args.tasks_per_domain,
-                                                                  args.max_steps)):
-                baseline_done(seed_, method, run_baseline(*baseline_job(seed_, method)[1:]))
-    else:
-        context = multiprocessing.get_context("spawn")
-        with concurrent.futures.ProcessPoolExecutor(args.jobs, mp_context=context) as pool:
-            futures: dict[concurrent.futures.Future, tuple[int, str]] = {}
-            for seed in missing:
-                futures[pool.submit(run_lifelong, seed, config, args.tasks_per_domain, args.max_steps)] = (seed,
-                                                                                                           LIFELONG)
-            for seed, method in ready:
-                function, *arguments = baseline_job(seed, method)
-                futures[pool.submit(function, *arguments)] = (seed, method)
-            try:
-                while futures:
-                    done, _ = concurrent.futures.wait(futures, return_when=concurrent.futures.FIRST_COMPLETED)
-                    for future in done:
-                        seed, method = futures.pop(future)
-                        if method != LIFELONG:
-                            baseline_done(seed, method, future.result())
-                            continue
-                        for seed_, method_ in lifelong_done(seed, future.result()):
-                            function, *arguments = baseline_job(seed_, method_)
-                            futures[pool.submit(function, *arguments)] = (seed_, method_)
-            except BaseException:
-                for future in futures:
-                    future.cancel()
-                raise
+    # Two phases: the lifelong runs set every task's budget, then the baselines run at those budgets.
+    lifelong_jobs = [{"seed": seed, "config": config, "tasks_per_domain": args.tasks_per_domain,
+                      "max_steps": args.max_steps} for seed in missing]
+    for seed, value in zip(missing, run_jobs(run_lifelong, lifelong_jobs, args.jobs, args.backend, args.scheduler,
+                                             description="lifelong seeds", verbose=False), strict=True):
+        cache.keep_lifelong(seed, value)
+    todo += [(seed, method) for seed in missing for method in cache.baselines_to_run(seed)]
+    baseline_jobs = [{"method": method, "seed": seed, "protocol": protocol.as_dict(),
+                      "task_steps": _task_steps(result.lifelong[seed], args.max_steps)} for seed, method in todo]
+    for (seed, method), value in zip(todo, run_jobs(run_baseline, baseline_jobs, args.jobs, args.backend,
+                                                    args.scheduler, description="baselines", verbose=False),
+                                     strict=True):
+        cache.keep_baseline(seed, method, value)
     compute_time = time.perf_counter() - start
     write_outputs(out, result, args.max_steps)
     info = {
@@ -541,135 +480,9 @@ def run(args: argparse.Namespace) -> Comparison:
         "compute_time_s": compute_time,
         "wall_time_s": time.perf_counter() - start,
     }
-    try:
-        from sb3_xdomain.experiments.reproduce import git_revision
-
-        info["git"] = git_revision()
-    except Exception:  # pragma: no cover - informative only
-        pass
+    info["git"] = git_revision()
     write_text_atomic(out / "run.json", json.dumps(info, indent=2, default=str))
     return result
-
-
-# ---------------------------------------------------------------------------------------------------- outputs
-def _per_seed(records: list[dict[str, Any]], seeds: list[int], value: Callable[[dict[str, Any]], float]) -> np.ndarray:
-    """Each seed's mean of ``value`` over its records (NaN for a seed without any)."""
-    out = []
-    for seed in seeds:
-        values = [value(r) for r in records if r["seed"] == seed]
-        out.append(float(np.mean(values)) if values else float("nan"))
-    return np.array(out)
-
-
-def summary_rows(comparison: Comparison, max_steps: int) -> dict[str, list[tuple[Any, ...]]]:
-    """The rows of every output table: ``{"compare", "compare_stochastic", "steps_to_reach",
-    "steps_to_reach_stochastic", "paired"}``."""
-    records, seeds, methods = comparison.records(), comparison.seeds, comparison.methods
-    tables: dict[str, list[tuple[Any, ...]]] = {name: [] for name in ("compare", "compare_stochastic",
-                                                                     "steps_to_reach", "steps_to_reach_stochastic",
-                                                                     "paired")}
-    domains = list(dict.fromkeys(r["domain"] for r in records))
-    index = {(r["seed"], r["task"], r["method"]): r for r in records}
-    for domain in domains:
-        sel = {m: [r for r in records if r["domain"] == domain and r["method"] == m] for m in methods}
-        steps = round(float(np.nanmean(_per_seed(sel[LIFELONG], seeds, lambda r: r["budget"]))))
-        for m_index, mode in enumerate(MODES):
-            suffix = "" if mode == "mean_action" else "_stochastic"
-            for method in methods:
-                mean, low, high = t_interval(_per_seed(sel[method], seeds, lambda r, mode=mode: r[mode]))
-                n = int(np.isfinite(_per_seed(sel[method], seeds, lambda r, mode=mode: r[mode])).sum())
-                tables["compare" + suffix].append((domain, method, steps, float(mean), float(low), float(high), n))
-            for method in methods:
-                for target in methods:
-                    if target == method:
-                        continue
-                    reached = []
-                    for r in sel[method]:
-                        goal = index[r["seed"], r["task"], target][mode]
-                        reached.append(steps_to_reach(r["history"], goal, max(max_steps, r["budget"]), 1 + m_index))
-                    values = np.array(reached)
-                    median = float(np.median(values)) if len(values) else float("nan")
-                    tables["steps_to_reach" + suffix].append((domain, method, target, median,
-                                                              int(np.isfinite(values).sum()), len(seeds)))
-            for method in methods:
-                if method == LIFELONG:
-                    continue
-                differences = _per_seed(sel[LIFELONG], seeds, lambda r, mode=mode, method=method: r[mode] - index[
-                    r["seed"], r["task"], method][mode])
-                mean, low, high = t_interval(differences)
-                tables["paired"].append((domain, f"{LIFELONG}-{method}", mode, float(mean), float(low), float(high),
-                                         int(np.isfinite(differences).sum())))
-    return tables
-
-
-def _cell(mean: float, low: float, high: float) -> str:
-    if not np.isfinite(low):
-        return f"{mean:.0f}"
-    return f"{mean:.0f} [{low:.0f}, {high:.0f}]"
-
-
-def _steps_cell(median: float, reached: int, n: int) -> str:
-    return f"{median:,.0f} ({reached}/{n})" if np.isfinite(median) else f"never ({reached}/{n})"
-
-
-def summary_markdown(tables: dict[str, list[tuple[Any, ...]]], comparison: Comparison, max_steps: int) -> str:
-    """The tables of ``compare.md``, each labelled with the policy it evaluates (mean action or stochastic)."""
-    methods, n_seeds, records = comparison.methods, len(comparison.seeds), comparison.records()
-    runs: dict[tuple[str, str], int] = {}
-    for record in records:
-        runs[record["domain"], record["method"]] = runs.get((record["domain"], record["method"]), 0) + 1
-    n_runs = len(records) // max(len(methods), 1)
-    lines = [f"# Comparison at the same environment steps per task ({n_seeds} seed(s), {n_runs} task run(s) per "
-             "method)", "",
-             "Returns on 100 fixed start states of each task; mean [95 % Student-t CI] over seeds. Steps: the "
-             "lifelong run's budget of the task (visits × N × M), mean over seeds. ARS's policy is deterministic "
-             "(its stochastic return is its mean-action return).", ""]
-    labels = {"mean_action": "mean action", "stochastic": "stochastic policy"}
-    for mode, key in (("mean_action", "compare"), ("stochastic", "compare_stochastic")):
-        lines += [f"## Return at the budget — {labels[mode]} ({mode})", "",
-                  "| domain | steps | " + " | ".join(methods) + " |", "|---|---:|" + "---:|" * len(methods)]
-        rows = tables[key]
-        for domain in dict.fromkeys(r[0] for r in rows):
-            cells = {r[1]: _cell(r[3], r[4], r[5]) for r in rows if r[0] == domain}
-            steps = next(r[2] for r in rows if r[0] == domain)
-            lines.append(f"| {domain} | {steps:,} | " + " | ".join(cells[m] for m in methods) + " |")
-        lines.append("")
-    lines += ["## Paired difference CrossDomainPGELLA − method at the budget (same seed and task)", "",
-              "| domain | comparison | mean action | stochastic |", "|---|---|---:|---:|"]
-    paired: dict[tuple[str, str], dict[str, str]] = {}
-    for domain, comparison_name, mode, mean, low, high, _ in tables["paired"]:
-        paired.setdefault((domain, comparison_name), {})[mode] = _cell(mean, low, high)
-    for (domain, comparison_name), cells in paired.items():
-        lines.append(f"| {domain} | {comparison_name} | {cells['mean_action']} | {cells['stochastic']} |")
-    lines.append("")
-    for mode, key in (("mean_action", "steps_to_reach"), ("stochastic", "steps_to_reach_stochastic")):
-        lines += [f"## Steps to reach the target's return at the budget — {labels[mode]} ({mode})", "",
-                  f"Median over task runs (reached / runs), up to max(--max-steps = {max_steps:,}, budget); rows: "
-                  "the method, columns: the target method.", "",
-                  "| domain | method | " + " | ".join(methods) + " |", "|---|---|" + "---:|" * len(methods)]
-        rows = tables[key]
-        for domain in dict.fromkeys(r[0] for r in rows):
-            for method in methods:
-                cells = {r[2]: _steps_cell(r[3], r[4], runs[domain, method]) for r in rows
-                         if r[0] == domain and r[1] == method}
-                lines.append(f"| {domain} | {method} | " + " | ".join(cells.get(t, "—") for t in methods) + " |")
-        lines.append("")
-    return "\n".join(lines)
-
-
-def write_outputs(out: pathlib.Path, comparison: Comparison, max_steps: int) -> dict[str, list[tuple[Any, ...]]]:
-    """Write the csv files and ``compare.md`` of a comparison; returns the tables."""
-    tables = summary_rows(comparison, max_steps)
-    write_csv_atomic(out / "compare.csv", COMPARE_HEADER, tables["compare"])
-    write_csv_atomic(out / "compare_stochastic.csv", COMPARE_HEADER, tables["compare_stochastic"])
-    write_csv_atomic(out / "steps_to_reach.csv", STEPS_HEADER, tables["steps_to_reach"])
-    write_csv_atomic(out / "steps_to_reach_stochastic.csv", STEPS_HEADER, tables["steps_to_reach_stochastic"])
-    write_csv_atomic(out / "paired.csv", PAIRED_HEADER, tables["paired"])
-    write_csv_atomic(out / "histories.csv", HISTORY_HEADER,
-                     [(r["seed"], r["domain"], r["task"], r["method"], *row)
-                      for r in comparison.records() for row in r["history"]])
-    write_text_atomic(out / "compare.md", summary_markdown(tables, comparison, max_steps))
-    return tables
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import copy
 import hashlib
 import json
@@ -20,6 +21,16 @@ SECTIONS: tuple[str, ...] = ("common", *METHODS)
 def default_hyperparams_path() -> pathlib.Path:
     """The packaged ``hyperparams/reproduce.yml`` (the values chosen by ``python -m sb3_xdomain.experiments.tune``)."""
     return pathlib.Path(str(resources.files("sb3_xdomain.hyperparams").joinpath("reproduce.yml")))
+
+
+def add_config_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add ``--hyperparams FILE`` and ``--set SECTION.KEY=VALUE`` (read with :func:`load_config` and
+    :func:`apply_overrides`) to an experiment's command line."""
+    parser.add_argument("--hyperparams", default=None,
+                        help=f"Hyperparameter yaml (default: the packaged {default_hyperparams_path().name}).")
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                        help="Override a hyperparameter, e.g. CrossDomainPGELLA.hessian_weighting=fisher or "
+                             "common.sigma=0.5; KEY=VALUE sets it for both CrossDomainPGELLA and PGELLA.")
 
 
 def load_config(path: str | pathlib.Path | None = None) -> dict[str, Any]:

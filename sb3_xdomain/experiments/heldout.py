@@ -52,9 +52,17 @@ from sb3_xdomain.cdpgella.cdpgella import CrossDomainPGELLA
 from sb3_xdomain.common.sampling import make_sampler
 from sb3_xdomain.common.task_stream import MultiDomainTaskStream, Task
 from sb3_xdomain.envs import TaskSpec, make_paper_suite
-from sb3_xdomain.experiments.config import apply_overrides, fingerprint, hyperparams_of, load_config, make_protocol
+from sb3_xdomain.experiments.config import (
+    add_config_arguments,
+    apply_overrides,
+    fingerprint,
+    hyperparams_of,
+    load_config,
+    make_protocol,
+)
 from sb3_xdomain.experiments.protocol import Protocol, learn_until_all_seen, make_model, policy_gradient_curves
 from sb3_xdomain.experiments.results import atomic_path, t_interval, write_csv_atomic, write_text_atomic
+from sb3_xdomain.experiments.runner import add_runner_arguments, run_jobs
 
 #: The methods of ``heldout.csv``, in plotting order.
 HELDOUT_METHODS: tuple[str, ...] = ("CrossDomainPGELLA", "PGELLA", "PG", "DomainMean", "DomainMean-step")
@@ -354,11 +362,9 @@ def make_parser() -> argparse.ArgumentParser:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seeds", type=int, default=30, help="Number of seeds.")
     parser.add_argument("--seed-offset", type=int, default=0, help="First seed.")
-    parser.add_argument("--jobs", type=int, default=1, help="Worker processes (seeds run in parallel, joblib).")
+    add_runner_arguments(parser, "Worker processes (seeds run in parallel).")
     parser.add_argument("--out", required=True, help="Output folder.")
-    parser.add_argument("--hyperparams", default=None, help="Hyperparameter yaml (default: reproduce.yml).")
-    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                        help="Override a hyperparameter (as in reproduce).")
+    add_config_arguments(parser)
     parser.add_argument("--suite-sizes", type=int, nargs="+", default=[3, 10],
                         help="Tasks per domain in the lifelong phase.")
     parser.add_argument("--heldout-per-domain", type=int, default=3, help="New tasks per domain.")
@@ -375,9 +381,7 @@ def make_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``python -m sb3_xdomain.experiments.heldout`` (and ``reproduce --figure heldout``)."""
-    from joblib import Parallel, delayed
-
-    from sb3_xdomain.experiments.reproduce import git_revision, package_versions
+    from sb3_xdomain.experiments.provenance import git_revision, package_versions
 
     args = make_parser().parse_args(argv)
     start = time.perf_counter()
@@ -396,9 +400,9 @@ def main(argv: list[str] | None = None) -> int:
     todo = [s for s in seeds if _load_seed(_seed_path(out, s), key) is None]
     if not args.quiet:
         print(f"held-out tasks: {len(todo)} seed(s) to run, {len(seeds) - len(todo)} cached", file=sys.stderr)
-    Parallel(n_jobs=args.jobs, verbose=0 if args.quiet else 5)(
-        delayed(_run_and_cache)(s, settings, str(_seed_path(out, s)), key) for s in todo
-    )
+    jobs = [{"seed": s, "settings": settings, "path": str(_seed_path(out, s)), "key": key} for s in todo]
+    run_jobs(_run_and_cache, jobs, args.jobs, args.backend, args.scheduler, description="held-out seeds",
+             verbose=not args.quiet)
     results = [_load_seed(_seed_path(out, s), key) for s in seeds]
     if any(r is None for r in results):
         raise RuntimeError(f"a seed is missing from {out / 'seeds'}")

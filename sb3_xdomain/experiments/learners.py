@@ -29,10 +29,10 @@ from typing import Any
 
 import numpy as np
 
-from sb3_xdomain.common.base_learners import BaseLearner
-from sb3_xdomain.common.natural_gradient import sampling_sigma
 from sb3_xdomain.common.sampling import make_sampler, policy_features
 from sb3_xdomain.experiments.compare import batch_return  # the same 100 start states as the comparison
+from sb3_xdomain.learners import BaseLearner
+from sb3_xdomain.learners.natural_gradient import sampling_sigma
 
 
 def linear_actor(weights: np.ndarray, use_bias: bool) -> Callable[[np.ndarray], np.ndarray]:
@@ -65,7 +65,7 @@ def parse_kwargs(text: str) -> dict[str, Any]:
 
 def parse_learner(text: str) -> tuple[str, Callable[[], BaseLearner]]:
     """``"NAME[:key=value,...]"`` as (the text, a factory of the learner)."""
-    from sb3_xdomain.cdpgella.cdpgella import BASE_LEARNERS
+    from sb3_xdomain.learners import BASE_LEARNERS
 
     name, _, rest = text.partition(":")
     if name not in BASE_LEARNERS:
@@ -214,7 +214,7 @@ def lifelong_check(
             "seed": seed, "domain": spec.domain, "task": spec.name, "visits": visits.get(spec.name, 0),
             "theta": batch_return(env, linear_actor(theta, use_bias)),
             "zero": batch_return(env, linear_actor(np.zeros_like(theta), use_bias)),
-            "sigma": model._task_info[spec.name].get("sigma"),
+            "sigma": model.learned_sigma(spec.name),
         })
     return rows
 

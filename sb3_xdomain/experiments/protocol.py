@@ -13,7 +13,7 @@ gets ``novel_rounds`` lifelong rounds, in turn, so that Ψ_g and the codes are f
 with the same rounds from a fresh knowledge base (its other domains' bases cannot help it), PG from scratch.
 
 All curves of a domain's tasks are sampled together (:func:`policy_gradient_curves`): the same numbers as
-:func:`sb3_xdomain.common.evaluation.policy_gradient_curve` with the same seed, one simulator call for all of them.
+:func:`sb3_xdomain.cdpgella.evaluation.policy_gradient_curve` with the same seed, one simulator call for all of them.
 Every curve of a task starts from the same seed, so the methods are compared on the same start states and noise
 (common random numbers).
 
@@ -34,14 +34,12 @@ from typing import Any
 
 import numpy as np
 
+from sb3_xdomain.cdpgella.callbacks import StopTrainingWhenAllTasksSeen
 from sb3_xdomain.cdpgella.cdpgella import PG, PGELLA, CrossDomainPGELLA
-from sb3_xdomain.common.base_learners import BaseLearner, Trajectories
-from sb3_xdomain.common.callbacks import StopTrainingWhenAllTasksSeen
-from sb3_xdomain.common.sampling import BatchedSampler, TrajectorySampler, policy_features
+from sb3_xdomain.cdpgella.hyperparameters import split_hyperparameters
 from sb3_xdomain.common.suites import make_suite_stream
 from sb3_xdomain.common.task_stream import MultiDomainTaskStream, Task
-from sb3_xdomain.envs import stack_tasks
-from sb3_xdomain.envs.compiled import rollout as compiled_rollout
+from sb3_xdomain.learners.curves import learning_curves
 
 #: The methods of Figure 2 and 3, in plotting order, and the class that learns each.
 METHODS: tuple[str, ...] = ("CrossDomainPGELLA", "PGELLA", "PG")
@@ -143,189 +141,10 @@ class SeedResult:
 
 
 # ---------------------------------------------------------------------------------------------------- curves
-def _stacked_system(samplers: Sequence[TrajectorySampler], n_trajectories: int) -> Any:
-    """
-    The simulator that steps ``n_trajectories`` rows for each of ``samplers`` (one per curve) in one call: the
-    task's own env when all curves are on one task, else :func:`sb3_xdomain.envs.stack_tasks` of their envs.
-
-    :raises _NeedsGeneralPath: When the curves cannot be stepped together (not batched samplers, different
-        trajectory lengths or features, or envs :func:`~sb3_xdomain.envs.stack_tasks` refuses).
-    """
-    if not all(isinstance(sampler, BatchedSampler) for sampler in samplers):
-        raise _NeedsGeneralPath
-    first = samplers[0]
-    if any(s.horizon != first.horizon or s.use_bias != first.use_bias for s in samplers):
-        raise _NeedsGeneralPath
-    systems = [sampler.env.unwrapped for sampler in samplers]
-    if all(system is systems[0] for system in systems):
-        return systems[0]
-    try:
-        return stack_tasks(systems, [n_trajectories] * len(systems))
-    except (ValueError, AttributeError):
-        raise _NeedsGeneralPath from None
-
-
-def _sample_stacked(
-    system: Any,
-    samplers: Sequence[TrajectorySampler],
-    weights: Sequence[np.ndarray],
-    sigma: float,
-    n_trajectories: int,
-    rngs: Sequence[np.random.Generator],
-) -> list[Trajectories]:
-    """
-    :meth:`BatchedSampler.sample` for several policies (on one task or on several tasks of one domain), in one
-    simulator call per step, or in one compiled call for the whole rollout where
-    :func:`sb3_xdomain.envs.compiled.rollout` knows the simulator (the same trajectories, to rounding).
-
-    Each policy draws its start states (from its own task) and noise from its own generator exactly as
-    ``BatchedSampler.sample`` does, and the simulator is row-wise (bit-identical whatever the batch size and
-    whichever tasks share it, see ``sb3_xdomain.envs.core``), so every batch equals the one
-    ``samplers[i].sample(weights[i], sigma, n_trajectories, rngs[i])`` would give.
-
-    :param system: :func:`_stacked_system` of ``samplers``.
-    """
-    sampler = samplers[0]
-    n_policies, n, horizon = len(weights), n_trajectories, sampler.horizon
-    n_a, n_x = weights[0].shape
-    starts, noises = [], []
-    for policy_sampler, rng in zip(samplers, rngs):
-        starts.append(policy_sampler.env.unwrapped.batch_reset(n, rng))
-        noises.append(rng.standard_normal((horizon, n, n_a)))
-    observation = np.concatenate(starts)
-    noise = np.concatenate(noises, axis=1)  # (horizon, n_policies * n, n_a)
-    stacked = np.stack(weights)  # (n_policies, n_a, n_x)
-    compiled = compiled_rollout(system, observation, noise, stacked, sigma, sampler.use_bias)
-    if compiled is not None:  # the kernels' domains never terminate early
-        features = compiled[0].reshape(n_policies, n, horizon, n_x)
-        actions = compiled[1].reshape(n_policies, n, horizon, n_a)
-        rewards = compiled[2]
-    else:
-        features = np.empty((n_policies, n, horizon, n_x))
-        actions = np.empty((n_policies, n, horizon, n_a))
-        rewards = np.empty((n_policies * n, horizon))
-        for step in range(horizon):
-            x = policy_features(observation, sampler.use_bias).reshape(n_policies, n, n_x)
-            action = np.einsum("pnx,pax->pna", x, stacked).reshape(n_policies * n, n_a) + sigma * noise[step]
-            features[:, :, step] = x
-            actions[:, :, step] = action.reshape(n_policies, n, n_a)
-            observation, reward, terminated = system.batch_step(observation, action)
-            if np.any(terminated):  # the benchmark never terminates early; other envs take the general path
-                raise _NeedsGeneralPath
-            rewards[:, step] = reward
-    rewards_split = rewards.reshape(n_policies, n, horizon)
-    batches = []
-    for i in range(n_policies):
-        if not (np.all(np.isfinite(features[i])) and np.all(np.isfinite(rewards_split[i]))):
-            raise _NeedsGeneralPath  # let the sampler raise its own, explanatory error
-        batches.append(Trajectories(features[i], actions[i], rewards_split[i], None))
-    return batches
-
-
-class _NeedsGeneralPath(Exception):
-    """The stacked sampler met something only the per-policy sampler handles (termination, NaN)."""
-
-
-def _policy_step(learner: BaseLearner, theta: np.ndarray, sigma: float, batch: Trajectories) -> np.ndarray:
-    """
-    α = θ + η g, what ``learner.step(theta, sigma, batch).alpha`` is, without Γ_t: a learning curve never uses
-    Γ_t, and computing it is half the cost of an eNAC step (the test suite checks both agree).
-    """
-    gradient = learner.gradient(theta, sigma, batch)
-    if not np.all(np.isfinite(gradient)):
-        return learner.step(theta, sigma, batch).alpha  # let the learner raise its own, explanatory error
-    if learner.normalize_step:
-        norm = np.linalg.norm(gradient)
-        gradient = gradient / norm if norm > 0 else np.zeros_like(gradient)
-    return theta.reshape(-1) + learner.learning_rate * gradient
-
-
-def policy_gradient_curves(
-    sampler: TrajectorySampler | Sequence[TrajectorySampler],
-    learner: BaseLearner,
-    starts: Sequence[np.ndarray],
-    sigma: float,
-    n_iterations: int,
-    n_trajectories: int,
-    seed: int | Sequence[int],
-) -> np.ndarray:
-    """
-    Learning curves of the base learner from several start policies (paper Fig. 2: the return of every
-    iteration's batch), on one task or on several tasks of one domain, sampled together.
-
-    Curve ``i`` is the one :func:`~sb3_xdomain.common.evaluation.policy_gradient_curve` gives from
-    ``starts[i]`` on its task with its seed: every curve has its own generator, so curves with one seed start
-    from the same start states and noise (common random numbers); the stacking only saves simulator calls
-    (tasks of one domain share a simulator through :func:`sb3_xdomain.envs.stack_tasks`).
-
-    :param sampler: The task's sampler (``model._sampler(task)``), or one per start.
-    :param learner: The base learner (eNAC) whose steps the curves follow.
-    :param starts: Start weights, each ``(n_a, n_x)``.
-    :param sigma: Exploration noise σ.
-    :param n_iterations: Policy-gradient iterations.
-    :param n_trajectories: Trajectories per iteration.
-    :param seed: Seed of every curve's generator, or one per start.
-    :return: ``(len(starts), n_iterations + 1)``.
-    """
-    return _curves_and_weights(sampler, learner, starts, sigma, n_iterations, n_trajectories, seed)[0]
-
-
-def _curves_and_weights(
-    sampler: TrajectorySampler | Sequence[TrajectorySampler],
-    learner: BaseLearner,
-    starts: Sequence[np.ndarray],
-    sigma: float,
-    n_iterations: int,
-    n_trajectories: int,
-    seed: int | Sequence[int],
-) -> tuple[np.ndarray, list[np.ndarray]]:
-    """:func:`policy_gradient_curves`, and the weights each curve ended at (those of its last return)."""
-    samplers = [sampler] * len(starts) if isinstance(sampler, TrajectorySampler) else list(sampler)
-    seeds = [seed] * len(starts) if isinstance(seed, int | np.integer) else list(seed)
-    if not len(samplers) == len(seeds) == len(starts):
-        raise ValueError(f"got {len(starts)} starts, {len(samplers)} samplers and {len(seeds)} seeds")
-    weights = [np.array(start, dtype=np.float64, copy=True) for start in starts]
-    rngs = [np.random.default_rng(int(s)) for s in seeds]
-    curves = np.empty((len(weights), n_iterations + 1))
-    # A learner that chooses its own rollouts (ARS) or learns σ (TrustRegionNAC) goes through its own sample and
-    # step, curve by curve; the classic ones (eNAC, REINFORCE: N trajectories around θ, fixed σ) are stacked.
-    plain = _is_plain(learner)
-    sigmas: list[Any] = [sigma] * len(weights)
-    try:
-        system = _stacked_system(samplers, n_trajectories)
-        stackable = plain and len({w.shape for w in weights}) == 1
-    except _NeedsGeneralPath:
-        stackable = False
-    for iteration in range(n_iterations + 1):
-        batches: list[Trajectories] | None = None
-        if stackable:
-            states = [rng.bit_generator.state for rng in rngs]
-            try:
-                batches = _sample_stacked(system, samplers, weights, sigma, n_trajectories, rngs)
-            except _NeedsGeneralPath:
-                for rng, state in zip(rngs, states):
-                    rng.bit_generator.state = state
-                stackable, batches = False, None
-        if batches is None:
-            batches = [learner.sample(s, w, sig, n_trajectories, rng)
-                       for s, w, sig, rng in zip(samplers, weights, sigmas, rngs, strict=True)]
-        for i, batch in enumerate(batches):
-            curves[i, iteration] = float(np.mean(batch.returns))
-            if iteration == n_iterations:
-                continue
-            if learner.steps_along_gradient:  # α = θ + η g: no need for Γ_t, half the cost of a step
-                weights[i] = _policy_step(learner, weights[i], sigmas[i], batch).reshape(weights[i].shape)
-                continue
-            result = learner.step(weights[i], sigmas[i], batch)
-            weights[i] = result.alpha.reshape(weights[i].shape)
-            if result.sigma is not None:
-                sigmas[i] = result.sigma
-    return curves, weights
-
-
-def _is_plain(learner: BaseLearner) -> bool:
-    """Whether the learner samples N trajectories around θ with the given σ and keeps σ (eNAC, REINFORCE)."""
-    return type(learner).sample is BaseLearner.sample and learner.steps_along_gradient
+def policy_gradient_curves(*args: Any, **kwargs: Any) -> np.ndarray:
+    """The curves of :func:`sb3_xdomain.learners.curves.learning_curves` (same arguments), without the final
+    weights."""
+    return learning_curves(*args, **kwargs)[0]
 
 
 # ---------------------------------------------------------------------------------------------------- models
@@ -340,7 +159,8 @@ def make_model(
     One of the three methods on ``stream``, configured from the ``common`` and the method's section of
     ``hyperparams`` (see ``hyperparams/reproduce.yml``).
     """
-    kwargs = {**hyperparams.get("common", {}), **hyperparams.get(method, {})}
+    # The sections list hyperparameters flat (mu1, hessian_weighting, ...): sort them into the constructor's dicts.
+    kwargs = split_hyperparameters({**hyperparams.get("common", {}), **hyperparams.get(method, {})})
     kwargs.setdefault("policy", "LinearGaussianPolicy")
     policy = kwargs.pop("policy")
     return METHOD_CLASSES[method](
@@ -372,7 +192,7 @@ def learn_tasks_in_turn(model: CrossDomainPGELLA, tasks: Sequence[Task], rounds_
         return 0
     # The stream's explicit order is indexed by its round counter; the rounds already played are not read again.
     stream.order = [order[0]] * stream.round + order
-    round_steps = model.n_trajectories * model._sampler(tasks[0]).horizon
+    round_steps = model.n_trajectories * model.sampler(tasks[0]).horizon
     start = model.n_rounds
     model.learn(total_timesteps=len(order) * round_steps, reset_num_timesteps=False)
     stream.order = "random"
@@ -422,8 +242,8 @@ def _evaluate_tasks(
                     starts.append(np.asarray(unmet_starts[task.name], dtype=np.float64))
                 else:
                     # Standard PG, or a task the lifelong run never met (only with a rounds cap): the default start.
-                    starts.append(np.zeros(owner._policy_shape(task)))
-                samplers.append(owner._sampler(task))
+                    starts.append(np.zeros(owner.policy_shape(task)))
+                samplers.append(owner.sampler(task))
                 seeds.append(curve_seed(seed, j))
         curves = policy_gradient_curves(
             samplers, learner, starts, sigma, protocol.eval_iterations, protocol.n_trajectories, seeds
@@ -467,10 +287,10 @@ def theta_star_pretraining(
     if protocol.theta_star_start == "uniform":
         starts = _uniform_starts(owner, tasks, seed, 17)[0]
     else:
-        starts = {task.name: np.zeros(owner._policy_shape(task)) for task in tasks}
+        starts = {task.name: np.zeros(owner.policy_shape(task)) for task in tasks}
     for indices in groups.values():
-        group_curves, ends = _curves_and_weights(
-            [owner._sampler(tasks[j]) for j in indices], owner.base_learner,
+        group_curves, ends = learning_curves(
+            [owner.sampler(tasks[j]) for j in indices], owner.base_learner,
             [starts[tasks[j].name] for j in indices], owner.policy.current_sigma, n_iterations,
             protocol.n_trajectories, [theta_star_seed(seed, j) for j in indices],
         )
@@ -505,7 +325,7 @@ def _uniform_starts(
     thetas, sigmas = {}, {}
     for j, task in enumerate(tasks):
         rng = np.random.default_rng(np.random.SeedSequence([seed, j, stream]))
-        thetas[task.name] = rng.random(owner._policy_shape(task))
+        thetas[task.name] = rng.random(owner.policy_shape(task))
         sigmas[task.name] = rng.random(task.action_dim)
     return thetas, sigmas
 
@@ -548,6 +368,13 @@ def scratch_owner(seed: int, hyperparams: dict[str, dict[str, Any]], protocol: P
     stream = make_suite_stream(suite_seed=seed, tasks_per_domain=protocol.tasks_per_domain, domains=protocol.domains,
                                horizon=protocol.horizon)
     return make_model("PG", stream, hyperparams, protocol, seed)
+
+
+def _seed_result(curves: np.ndarray, models: Mapping[str, Any], tasks: Sequence[Task], rounds: dict[str, int],
+                 start_time: float, extras: dict[str, Any] | None = None) -> SeedResult:
+    return SeedResult(curves=curves, methods=list(models), tasks=[task.name for task in tasks],
+                      domains=[task.group for task in tasks], rounds=rounds,
+                      wall_time=time.perf_counter() - start_time, extras=extras or {})
 
 
 def run_lifelong_seed(
@@ -615,15 +442,7 @@ def run_lifelong_seed(
     _check_shared_learner([m for m in models.values() if isinstance(m, CrossDomainPGELLA)] + [owner])
     curves = _evaluate_tasks(models, owner, tasks, protocol, seed, on_task,
                              unmet_starts=theta_star if authors else None)
-    return SeedResult(
-        curves=curves,
-        methods=list(models),
-        tasks=[task.name for task in tasks],
-        domains=[task.group for task in tasks],
-        rounds=rounds,
-        wall_time=time.perf_counter() - start_time,
-        extras=extras,
-    )
+    return _seed_result(curves, models, tasks, rounds, start_time, extras)
 
 
 # ---------------------------------------------------------------------------------------------------- figure 3
@@ -672,11 +491,4 @@ def run_novel_domain_seed(
     tasks = list(owner.task_stream.tasks)
     models: dict[str, CrossDomainPGELLA | None] = {"CrossDomainPGELLA": cross, "PGELLA": pgella, "PG": None}
     curves = _evaluate_tasks(models, owner, tasks, protocol, seed, on_task)
-    return SeedResult(
-        curves=curves,
-        methods=list(models),
-        tasks=[task.name for task in tasks],
-        domains=[task.group for task in tasks],
-        rounds=rounds,
-        wall_time=time.perf_counter() - start_time,
-    )
+    return _seed_result(curves, models, tasks, rounds, start_time)

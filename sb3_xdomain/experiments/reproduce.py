@@ -35,22 +35,18 @@ Flags that shorten the protocol (for tests and quick looks): ``--rounds-cap``, `
 from __future__ import annotations
 
 import argparse
-import concurrent.futures
 import json
-import multiprocessing
 import os
 import pathlib
 import platform
-import queue
 import sys
 import time
-from importlib import metadata
 from typing import Any
 
 import numpy as np
-from tqdm.auto import tqdm
 
 from sb3_xdomain.experiments.config import (
+    add_config_arguments,
     apply_overrides,
     default_hyperparams_path,
     fingerprint,
@@ -66,6 +62,7 @@ from sb3_xdomain.experiments.protocol import (
     run_lifelong_seed,
     run_novel_domain_seed,
 )
+from sb3_xdomain.experiments.provenance import PACKAGES, git_revision, package_versions  # noqa: F401
 from sb3_xdomain.experiments.results import (
     AUC_HEADER,
     CURVES_HEADER,
@@ -82,9 +79,8 @@ from sb3_xdomain.experiments.results import (
     write_csv_atomic,
     write_text_atomic,
 )
-
-PACKAGES = ("sb3-xdomain", "stable-baselines3", "gymnasium", "numpy", "scipy", "scikit-learn", "torch", "optuna",
-            "matplotlib")
+from sb3_xdomain.experiments.runner import add_runner_arguments, limit_threads  # noqa: F401 (re-exported)
+from sb3_xdomain.experiments.runner import run_jobs as run_experiment_jobs
 
 
 # ---------------------------------------------------------------------------------------------------- cache
@@ -124,19 +120,6 @@ def load_seed(path: pathlib.Path, key: str | None = None) -> SeedResult | None:
 
 
 # ---------------------------------------------------------------------------------------------------- jobs
-def limit_threads() -> None:
-    """One BLAS / torch thread per worker process: the seeds are the parallelism (and BLAS is no help here)."""
-    try:
-        from threadpoolctl import threadpool_limits
-
-        threadpool_limits(1)
-    except ImportError:  # pragma: no cover - threadpoolctl comes with scikit-learn
-        pass
-    import torch
-
-    torch.set_num_threads(1)
-
-
 def run_job(
     figure: int,
     seed: int,
@@ -173,73 +156,18 @@ def _job_units(figure: int, protocol: Protocol) -> int:
     return protocol.tasks_per_domain
 
 
-def run_jobs(jobs: list[dict[str, Any]], n_workers: int, total_units: int, verbose: bool = True) -> None:
-    """Run the jobs (keyword arguments of :func:`run_job`) in ``n_workers`` processes, with a progress bar."""
-    bar = tqdm(total=total_units, desc="tasks evaluated", unit="task", disable=not verbose, smoothing=0.05)
-    try:
-        if n_workers <= 1:
-            for job in jobs:
-                figure, seed, wall = run_job(**job, progress=bar.update)
-                bar.set_postfix_str(f"fig{figure} seed {seed}: {wall:.0f} s")
-            return
-        context = multiprocessing.get_context("spawn")
-        with context.Manager() as manager:
-            updates = manager.Queue()
-            with concurrent.futures.ProcessPoolExecutor(n_workers, mp_context=context,
-                                                        initializer=limit_threads) as pool:
-                futures = {pool.submit(run_job, **job, progress=updates) for job in jobs}
-                try:
-                    while futures:
-                        done, futures = concurrent.futures.wait(futures, timeout=0.5)
-                        _drain(updates, bar)
-                        for future in done:
-                            figure, seed, wall = future.result()
-                            bar.set_postfix_str(f"fig{figure} seed {seed}: {wall:.0f} s")
-                    _drain(updates, bar)
-                except BaseException:
-                    for future in futures:
-                        future.cancel()
-                    raise
-    finally:
-        bar.close()
-
-
-def _drain(updates: Any, bar: tqdm) -> None:
-    while True:
-        try:
-            bar.update(updates.get_nowait())
-        except queue.Empty:
-            return
+def run_jobs(
+    jobs: list[dict[str, Any]], n_workers: int, units: list[int], verbose: bool = True, backend: str = "loky",
+    scheduler: str | None = None,
+) -> None:
+    """Run the jobs (keyword arguments of :func:`run_job`) with the experiments' runner, with a progress bar."""
+    run_experiment_jobs(
+        run_job, jobs, n_workers, backend, scheduler, units=units, description="tasks evaluated", verbose=verbose,
+        on_result=lambda done: f"fig{done[0]} seed {done[1]}: {done[2]:.0f} s",
+    )
 
 
 # ---------------------------------------------------------------------------------------------------- main
-def package_versions(packages: tuple[str, ...] = PACKAGES) -> dict[str, str]:
-    """The installed version of each of ``packages``, and Python's (what a result file records)."""
-    versions = {}
-    for name in packages:
-        try:
-            versions[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            versions[name] = "not installed"
-    versions["python"] = platform.python_version()
-    return versions
-
-
-def git_revision() -> dict[str, Any]:
-    """The package's git commit and whether its tracked files differ from it (``{}`` outside a git checkout)."""
-    import subprocess
-
-    root = pathlib.Path(__file__).resolve().parents[2]
-    try:
-        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=10,
-                                check=True).stdout.strip()
-        status = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
-                                capture_output=True, text=True, timeout=10, check=True).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        return {}
-    return {"commit": commit, "modified_files": status.splitlines()}
-
-
 def make_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="python -m sb3_xdomain.experiments.reproduce",
@@ -251,13 +179,9 @@ def make_parser() -> argparse.ArgumentParser:
                              "(sb3_xdomain.experiments.heldout, with its defaults for its own settings).")
     parser.add_argument("--seeds", type=int, default=30, help="Number of seeds (suite, order and learner seeds).")
     parser.add_argument("--seed-offset", type=int, default=0, help="First seed.")
-    parser.add_argument("--jobs", type=int, default=1, help="Worker processes (seeds run in parallel).")
+    add_runner_arguments(parser, "Worker processes (seeds run in parallel).")
     parser.add_argument("--out", required=True, help="Output folder.")
-    parser.add_argument("--hyperparams", default=None,
-                        help=f"Hyperparameter yaml (default: the packaged {default_hyperparams_path().name}).")
-    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                        help="Override a hyperparameter, e.g. CrossDomainPGELLA.hessian_weighting=fisher or "
-                             "common.sigma=0.5; KEY=VALUE sets it for both CrossDomainPGELLA and PGELLA.")
+    add_config_arguments(parser)
     parser.add_argument("--rounds-cap", type=int, default=None, help="At most this many lifelong rounds.")
     parser.add_argument("--eval-iterations", type=int, default=None, help="eNAC iterations of each curve.")
     parser.add_argument("--n-trajectories", type=int, default=None, help="Trajectories per round and iteration.")
@@ -317,31 +241,12 @@ def _heldout(args: argparse.Namespace) -> int:
     return heldout.main(argv)
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``python -m sb3_xdomain.experiments.reproduce`` and ``sb3-xdomain-reproduce``."""
-    args = make_parser().parse_args(argv)
-    if args.figure == "heldout":
-        return _heldout(args)
-    start = time.perf_counter()
-    out = pathlib.Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    config = apply_overrides(load_config(args.hyperparams), args.overrides)
-    protocol = make_protocol(
-        config, max_rounds=args.rounds_cap, eval_iterations=args.eval_iterations,
-        n_trajectories=args.n_trajectories, domains=args.domains, tasks_per_domain=args.tasks_per_domain,
-        novel_rounds=args.novel_rounds, name=args.protocol, theta_star_iterations=args.theta_star_iterations,
-        theta_star_start=args.theta_star_start,
-    )
-    hyperparams = hyperparams_of(config)
-    figures = select_figures(args.figure, protocol, quiet=args.quiet)
-    if 3 in figures and protocol.novel_domain not in protocol.domains:
-        raise SystemExit(f"Figure 3 needs the novel domain {protocol.novel_domain!r} among --domains.")
-    seeds = list(range(args.seed_offset, args.seed_offset + args.seeds))
-    # The authors' protocol always has its controls; the paper's adds PG-lifelong only when asked.
-    pg_lifelong = args.pg_lifelong or protocol.name == "authors"
-
-    keys = {f: fingerprint(f, hyperparams, protocol.as_dict(), pg_lifelong and f == 2) for f in figures}
-    jobs, reused, units = [], [], 0
+def _plan_jobs(
+    out: pathlib.Path, figures: list[int], seeds: list[int], keys: dict[int, str], hyperparams: dict[str, Any],
+    protocol: Protocol, pg_lifelong: bool,
+) -> tuple[list[dict[str, Any]], list[str], list[int]]:
+    """The (figure, seed) jobs not in the cache, the labels of the cached ones, and each job's progress units."""
+    jobs, reused, units = [], [], []
     for figure in figures:
         for seed in seeds:
             path = seed_path(out, figure, seed, protocol.name)
@@ -350,16 +255,15 @@ def main(argv: list[str] | None = None) -> int:
                 continue
             jobs.append({"figure": figure, "seed": seed, "hyperparams": hyperparams, "protocol": protocol.as_dict(),
                          "pg_lifelong": pg_lifelong and figure == 2, "path": str(path), "key": keys[figure]})
-            units += _job_units(figure, protocol)
-    if reused and not args.quiet:
-        print(f"Reusing {len(reused)} cached seed result(s) from {out / 'seeds'}.", file=sys.stderr)
-    try:
-        run_jobs(jobs, args.jobs, units, verbose=not args.quiet)
-    except KeyboardInterrupt:
-        print("Interrupted: finished seeds are cached; run the same command again to continue.", file=sys.stderr)
-        return 130
-    compute_time = time.perf_counter() - start
+            units.append(_job_units(figure, protocol))
+    return jobs, reused, units
 
+
+def _write_tables(
+    out: pathlib.Path, figures: list[int], seeds: list[int], keys: dict[int, str], protocol: Protocol,
+    no_plots: bool,
+) -> tuple[dict[int, Any], dict[str, float], dict[str, dict[str, int]], str]:
+    """Read every seed back, write the csv tables, ``summary.md`` and the figures."""
     per_figure: dict[int, dict[str, dict[str, np.ndarray]]] = {}
     seed_times: dict[str, float] = {}
     rounds: dict[str, dict[str, int]] = {}
@@ -386,14 +290,69 @@ def main(argv: list[str] | None = None) -> int:
     write_csv_atomic(out / "auc.csv", AUC_HEADER, auc_table)
     write_csv_atomic(out / "differences.csv", DIFFERENCE_HEADER, diff_table)
     summary = summary_markdown(per_figure.get(2), per_figure.get(3), protocol.novel_rounds, protocol.name)
-    (out / "summary.md").write_text(summary)
-    if not args.no_plots:
+    write_text_atomic(out / "summary.md", summary)
+    if not no_plots:
         from sb3_xdomain.experiments.figures import plot_figure2, plot_figure3
 
         if 2 in per_figure:
             plot_figure2(per_figure[2], out / "fig2.png", protocol.name)
         if 3 in per_figure:
             plot_figure3(per_figure[3], out / "fig3.png")
+    return per_figure, seed_times, rounds, summary
+
+
+def _write_run_info(out: pathlib.Path, run_info: dict[str, Any], wall_time: float, jobs: int, figures: list[int],
+                    protocol_name: str) -> None:
+    # Keep what earlier invocations on this folder computed (a resumed run's wall time is the sum of its parts).
+    history = []
+    if (out / "run.json").exists():
+        try:
+            previous = json.loads((out / "run.json").read_text())
+            history = previous.get("history", [])
+            if "heldout" in previous:  # the held-out figure's record, in the same folder
+                run_info["heldout"] = previous["heldout"]
+        except (OSError, json.JSONDecodeError):
+            history = []
+    history.append({"date": time.strftime("%Y-%m-%d %H:%M:%S"), "wall_time_s": wall_time, "jobs": jobs,
+                    "figures": figures, "protocol": protocol_name, "seeds_computed": run_info["seeds_computed"]})
+    run_info["history"] = history
+    write_text_atomic(out / "run.json", json.dumps(run_info, indent=2))
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``python -m sb3_xdomain.experiments.reproduce`` and ``sb3-xdomain-reproduce``."""
+    args = make_parser().parse_args(argv)
+    if args.figure == "heldout":
+        return _heldout(args)
+    start = time.perf_counter()
+    out = pathlib.Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    config = apply_overrides(load_config(args.hyperparams), args.overrides)
+    protocol = make_protocol(
+        config, max_rounds=args.rounds_cap, eval_iterations=args.eval_iterations,
+        n_trajectories=args.n_trajectories, domains=args.domains, tasks_per_domain=args.tasks_per_domain,
+        novel_rounds=args.novel_rounds, name=args.protocol, theta_star_iterations=args.theta_star_iterations,
+        theta_star_start=args.theta_star_start,
+    )
+    hyperparams = hyperparams_of(config)
+    figures = select_figures(args.figure, protocol, quiet=args.quiet)
+    if 3 in figures and protocol.novel_domain not in protocol.domains:
+        raise SystemExit(f"Figure 3 needs the novel domain {protocol.novel_domain!r} among --domains.")
+    seeds = list(range(args.seed_offset, args.seed_offset + args.seeds))
+    # The authors' protocol always has its controls; the paper's adds PG-lifelong only when asked.
+    pg_lifelong = args.pg_lifelong or protocol.name == "authors"
+
+    keys = {f: fingerprint(f, hyperparams, protocol.as_dict(), pg_lifelong and f == 2) for f in figures}
+    jobs, reused, units = _plan_jobs(out, figures, seeds, keys, hyperparams, protocol, pg_lifelong)
+    if reused and not args.quiet:
+        print(f"Reusing {len(reused)} cached seed result(s) from {out / 'seeds'}.", file=sys.stderr)
+    try:
+        run_jobs(jobs, args.jobs, units, not args.quiet, args.backend, args.scheduler)
+    except KeyboardInterrupt:
+        print("Interrupted: finished seeds are cached; run the same command again to continue.", file=sys.stderr)
+        return 130
+    compute_time = time.perf_counter() - start
+    _, seed_times, rounds, summary = _write_tables(out, figures, seeds, keys, protocol, args.no_plots)
     wall_time = time.perf_counter() - start
     run_info = {
         "command": [sys.argv[0], *(argv if argv is not None else sys.argv[1:])],
@@ -418,20 +377,7 @@ def main(argv: list[str] | None = None) -> int:
         "seed_wall_time_s": seed_times,
         "lifelong_rounds": rounds,
     }
-    # Keep what earlier invocations on this folder computed (a resumed run's wall time is the sum of its parts).
-    history = []
-    if (out / "run.json").exists():
-        try:
-            previous = json.loads((out / "run.json").read_text())
-            history = previous.get("history", [])
-            if "heldout" in previous:  # the held-out figure's record, in the same folder
-                run_info["heldout"] = previous["heldout"]
-        except (OSError, json.JSONDecodeError):
-            history = []
-    history.append({"date": time.strftime("%Y-%m-%d %H:%M:%S"), "wall_time_s": wall_time, "jobs": args.jobs,
-                    "figures": figures, "protocol": protocol.name, "seeds_computed": run_info["seeds_computed"]})
-    run_info["history"] = history
-    write_text_atomic(out / "run.json", json.dumps(run_info, indent=2))
+    _write_run_info(out, run_info, wall_time, args.jobs, figures, protocol.name)
     if not args.quiet:
         print(summary)
         print(f"Wrote {out} in {wall_time:.0f} s ({len(jobs)} seed run(s), {len(reused)} reused).")

@@ -21,7 +21,22 @@ from scipy import stats
 
 from sb3_xdomain.experiments.protocol import SeedResult
 
-#: The paper's jumpstart over PG (Fig. 2d, read off the plot): domain -> (PG-ELLA, Cross-Domain), as fractions.
+#: The one name of each method in every output of ``reproduce`` (CSV, ``summary.md``, figures). The names are the
+#: method keys themselves — the class a user instantiates (``CrossDomainPGELLA``, ``PGELLA``, ``PG``) and the
+#: controls' names in ``--pg-lifelong`` / ``--protocol authors`` — because scripts and tests select CSV rows by them;
+#: change a name here and every file changes with it.
+METHOD_NAMES: dict[str, str] = {
+    "CrossDomainPGELLA": "CrossDomainPGELLA",
+    "PGELLA": "PGELLA",
+    "PG": "PG",
+    "PG-lifelong": "PG-lifelong",
+    "ThetaStar": "ThetaStar",
+}
+
+#: The methods measured against PG (jumpstart), in the order of the tables and the jumpstart panel (controls last).
+JUMPSTART_METHODS: tuple[str, ...] = ("PGELLA", "CrossDomainPGELLA", "PG-lifelong", "ThetaStar")
+
+#: The paper's jumpstart over PG (Fig. 2d, read off the plot): domain -> (PGELLA, CrossDomainPGELLA), as fractions.
 PAPER_JUMPSTART: dict[str, tuple[float, float]] = {
     "DCP": (0.12, 0.25),
     "SM": (0.27, 0.27),
@@ -29,6 +44,12 @@ PAPER_JUMPSTART: dict[str, tuple[float, float]] = {
     "CP": (0.78, 0.84),
     "Bike": (0.84, 0.84),
 }
+
+#: The paper's domains without a significant jumpstart in Fig. 2d (the others are in :data:`PAPER_JUMPSTART`).
+PAPER_NOT_SIGNIFICANT: tuple[str, ...] = ("HC",)
+
+#: Which entry of a :data:`PAPER_JUMPSTART` pair belongs to which method.
+PAPER_JUMPSTART_INDEX: dict[str, int] = {"PGELLA": 0, "CrossDomainPGELLA": 1}
 
 #: The paper's curves, start -> end (Fig. 2a-c, 3): (figure, domain) -> method -> (start, end).
 PAPER_CURVES: dict[tuple[int, str], dict[str, tuple[float, float]]] = {
@@ -38,22 +59,59 @@ PAPER_CURVES: dict[tuple[int, str], dict[str, tuple[float, float]]] = {
     (3, "HC"): {"CrossDomainPGELLA": (-438, -365), "PGELLA": (-478, -375), "PG": (-500, -378)},
 }
 
-#: Standard PG's start, the baseline of the jumpstart, in each protocol (``Protocol.name``).
+#: PG's start, the baseline of the jumpstart, in each protocol (``Protocol.name``).
 PG_START: dict[str, str] = {
-    "paper": "standard PG from theta = 0",
-    "authors": "standard PG from theta ~ U[0, 1) (the authors' constructPolicies.m)",
+    "paper": "PG from theta = 0",
+    "authors": "PG from theta ~ U[0, 1) (the authors' constructPolicies.m)",
 }
 
 #: The methods of the jumpstart table and their names in it, in order (the controls last).
-JUMPSTART_NAMES: dict[str, str] = {
-    "PGELLA": "PG-ELLA",
-    "CrossDomainPGELLA": "Cross-Domain",
-    "PG-lifelong": "PG (lifelong α_t)",
-    "ThetaStar": "θ* alone",
-}
+JUMPSTART_NAMES: dict[str, str] = {method: METHOD_NAMES[method] for method in JUMPSTART_METHODS}
+
+#: Below this many seeds the outputs carry :func:`few_seeds_warning`: with n seeds the 95 % interval is
+#: t_{0.975, n−1} · sd / √n, and t alone is 12.7 at n = 2 and 2.8 at n = 5 (2.26 at n = 10), on top of an sd
+#: estimated from a handful of values — such intervals cannot tell the methods apart.
+MIN_SEEDS = 10
 
 #: Iterations of the area under the curve of Figure 3 (the paper's "first 50 iterations").
 AUC_ITERATIONS = 50
+
+
+def method_name(method: str) -> str:
+    """The name of ``method`` (a key of :data:`METHOD_NAMES`; other keys are their own name) in every output."""
+    return METHOD_NAMES.get(method, method)
+
+
+def paired_name(method: str, other: str, minus: str = " − ") -> str:
+    """The name of the paired (same seed) difference ``method`` − ``other``, from :func:`method_name`."""
+    return f"{method_name(method)}{minus}{method_name(other)}"
+
+
+def n_seeds_of(per_domain: dict[str, dict[str, np.ndarray]]) -> int:
+    """The number of seeds of ``{domain: {method: (n_seeds, n_points)}}`` (the smallest, were they to differ)."""
+    return min(values.shape[0] for methods in per_domain.values() for values in methods.values())
+
+
+def ci_description(n_seeds: int) -> str:
+    """What a shaded band or an error bar of the outputs is: the legend entry of the figures."""
+    return f"shaded band / error bar: 95 % CI of the mean over {n_seeds} seed{'s' if n_seeds != 1 else ''} (Student t)"
+
+
+def few_seeds_warning(n_seeds: int) -> str | None:
+    """The warning that goes with results of fewer than :data:`MIN_SEEDS` seeds (``None`` from there on)."""
+    if n_seeds >= MIN_SEEDS:
+        return None
+    if n_seeds < 2:
+        return (f"Warning: {n_seeds} seed — no confidence intervals at all; differences between methods are "
+                f"anecdotes. Run --seeds {MIN_SEEDS} or more.")
+    t = float(stats.t.ppf(0.975, n_seeds - 1))
+    return (f"Warning: only {n_seeds} seeds (< {MIN_SEEDS}): the 95 % intervals (t = {t:.1f} × sd/√n) are too wide "
+            f"and unstable to compare methods. Run --seeds {MIN_SEEDS} or more.")
+
+
+def auc_length(values: np.ndarray, n_iterations: int = AUC_ITERATIONS) -> int:
+    """How many iterations :func:`auc_values` sums for curves ``values`` (fewer than asked on shortened runs)."""
+    return min(n_iterations, values.shape[-1])
 
 
 def t_interval(
@@ -102,11 +160,29 @@ def auc_values(curves: dict[str, np.ndarray], method: str, n_iterations: int = A
 
 
 # ---------------------------------------------------------------------------------------------------- files
+def current_umask() -> int:
+    """
+    The process's umask. Read from ``/proc/self/status`` where there is one (Linux): ``os.umask`` can only be read
+    by setting it, which for a moment changes it for every thread of the process.
+    """
+    with contextlib.suppress(OSError, ValueError):
+        for line in pathlib.Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    mask = os.umask(0o077)
+    os.umask(mask)
+    return mask
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | pathlib.Path) -> Iterator[pathlib.Path]:
     """
     A temporary file beside ``path`` to write to; moved onto ``path`` (``os.replace``) when the block ends
     normally, removed when it raises — so ``path`` is never half written (an interrupted run leaves the old file).
+
+    The file gets the mode ``open()`` gives a new file, ``0o666 & ~umask``, also where it replaces one: ``mkstemp``
+    creates it 0600, which on a shared machine made every result readable by its writer only (issue 12), and a folder
+    written that way is corrected by the next run.
     """
     path = pathlib.Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -114,6 +190,8 @@ def atomic_path(path: str | pathlib.Path) -> Iterator[pathlib.Path]:
     os.close(handle)
     try:
         yield pathlib.Path(temporary)
+        # After the writer is done (it may have re-created the file), before the file takes the final name.
+        os.chmod(temporary, 0o666 & ~current_umask())
         os.replace(temporary, path)
     finally:
         if os.path.exists(temporary):
@@ -148,17 +226,19 @@ DIFFERENCE_HEADER = ("figure", "domain", "quantity", "comparison", "mean", "ci_l
 
 
 def curve_rows(figure: int, per_domain: dict[str, dict[str, np.ndarray]]) -> list[tuple[Any, ...]]:
+    """The rows of ``curves.csv`` (:data:`CURVES_HEADER`): mean and 95 % interval of every iteration."""
     rows = []
     for domain, methods in per_domain.items():
         for method, values in methods.items():
             mean, low, high = t_interval(values)
             for iteration in range(values.shape[1]):
-                rows.append((figure, domain, method, iteration, mean[iteration], low[iteration], high[iteration],
-                             values.shape[0]))
+                rows.append((figure, domain, method_name(method), iteration, mean[iteration], low[iteration],
+                             high[iteration], values.shape[0]))
     return rows
 
 
 def jumpstart_rows(per_domain: dict[str, dict[str, np.ndarray]]) -> list[tuple[Any, ...]]:
+    """The rows of ``jumpstart.csv`` (:data:`JUMPSTART_HEADER`): every method but PG, over PG."""
     rows = []
     for domain, methods in per_domain.items():
         for method in methods:
@@ -166,39 +246,139 @@ def jumpstart_rows(per_domain: dict[str, dict[str, np.ndarray]]) -> list[tuple[A
                 continue
             values = jumpstart_values(methods, method)
             mean, low, high = t_interval(values)
-            rows.append((domain, method, float(mean), float(low), float(high), len(values)))
+            rows.append((domain, method_name(method), float(mean), float(low), float(high), len(values)))
     return rows
 
 
 def auc_rows(figure: int, per_domain: dict[str, dict[str, np.ndarray]]) -> list[tuple[Any, ...]]:
+    """The rows of ``auc.csv`` (:data:`AUC_HEADER`); ``n_iterations`` is what was summed (shortened runs: fewer)."""
     rows = []
     for domain, methods in per_domain.items():
-        for method in methods:
+        for method, curves in methods.items():
             values = auc_values(methods, method)
             mean, low, high = t_interval(values)
-            rows.append((figure, domain, method, AUC_ITERATIONS, float(mean), float(low), float(high), len(values)))
+            rows.append((figure, domain, method_name(method), auc_length(curves), float(mean), float(low),
+                         float(high), len(values)))
     return rows
 
 
 def difference_rows(figure: int, per_domain: dict[str, dict[str, np.ndarray]]) -> list[tuple[Any, ...]]:
     """Paired (same seed) differences CrossDomainPGELLA − PGELLA of the jumpstart and the AUC."""
     rows: list[tuple[Any, ...]] = []
+    comparison = paired_name("CrossDomainPGELLA", "PGELLA", minus="-")
     for domain, methods in per_domain.items():
         if "CrossDomainPGELLA" not in methods or "PGELLA" not in methods:
             continue
         pairs = {
             "jumpstart": jumpstart_values(methods, "CrossDomainPGELLA") - jumpstart_values(methods, "PGELLA"),
-            f"auc{AUC_ITERATIONS}": auc_values(methods, "CrossDomainPGELLA") - auc_values(methods, "PGELLA"),
+            # named by the iterations summed: auc50, unless a shortened run's curves are shorter
+            f"auc{auc_length(methods['PGELLA'])}": auc_values(methods, "CrossDomainPGELLA")
+            - auc_values(methods, "PGELLA"),
         }
         for quantity, values in pairs.items():
             mean, low, high = t_interval(values)
-            rows.append((figure, domain, quantity, "CrossDomainPGELLA-PGELLA", float(mean), float(low), float(high),
-                         len(values)))
+            rows.append((figure, domain, quantity, comparison, float(mean), float(low), float(high), len(values)))
     return rows
 
 
+# ---------------------------------------------------------------------------------------------------- summary
 def _pct(value: float) -> str:
     return "n/a" if not np.isfinite(value) else f"{100 * value:+.0f} %"
+
+
+def _num(value: float) -> str:
+    return "n/a" if not np.isfinite(value) else f"{value:.0f}"
+
+
+def _pct_ci(values: np.ndarray) -> str:
+    mean, low, high = t_interval(values)
+    return f"{_pct(mean)} [{_pct(low)}, {_pct(high)}]"
+
+
+def _num_ci(values: np.ndarray) -> str:
+    mean, low, high = t_interval(values)
+    return f"{_num(mean)} [{_num(low)}, {_num(high)}]"
+
+
+def _start_end(values: np.ndarray, paper: tuple[float, float] | None = None) -> str:
+    mean = values.mean(axis=0)
+    cell = f"{_num(mean[0])} → {_num(mean[-1])}"
+    return cell + (f" ({paper[0]} → {paper[1]})" if paper else "")
+
+
+def _methods_of(per_domain: dict[str, dict[str, np.ndarray]]) -> list[str]:
+    """Every method of any domain, in order of appearance: the columns (a domain without one gets "—")."""
+    return list(dict.fromkeys(method for methods in per_domain.values() for method in methods))
+
+
+def _row(cells: Sequence[str]) -> str:
+    return "| " + " | ".join(cells) + " |"
+
+
+def _warning_lines(n_seeds: int) -> list[str]:
+    warning = few_seeds_warning(n_seeds)
+    return [] if warning is None else [f"> **{warning}**", ""]
+
+
+def _figure2_markdown(fig2: dict[str, dict[str, np.ndarray]], protocol: str) -> list[str]:
+    n = n_seeds_of(fig2)
+    shown = [m for m in JUMPSTART_METHODS if any(m in v for v in fig2.values())]
+    paired = paired_name("CrossDomainPGELLA", "PGELLA")
+    paper_names = " / ".join(method_name(m) for m in PAPER_JUMPSTART_INDEX)
+    lines = [f"## Figure 2, {protocol} protocol: jumpstart over {method_name('PG')} ({n} seeds, mean [95 % t-CI])",
+             "", *_warning_lines(n),
+             f"Baseline: {PG_START.get(protocol, protocol)}; see docs/protocols.md.", "",
+             _row(["domain", *(method_name(m) for m in shown), f"{paired} (paired)", f"paper {paper_names}"]),
+             "|---|" + "---|" * (len(shown) + 2)]
+    for domain, methods in fig2.items():
+        cells = [_pct_ci(jumpstart_values(methods, m)) if m in methods else "—" for m in shown]
+        if "PGELLA" in methods and "CrossDomainPGELLA" in methods:
+            cells.append(_pct_ci(jumpstart_values(methods, "CrossDomainPGELLA") - jumpstart_values(methods, "PGELLA")))
+        else:
+            cells.append("—")
+        paper = PAPER_JUMPSTART.get(domain)
+        if paper is not None:
+            cells.append(" / ".join(_pct(paper[i]) for i in PAPER_JUMPSTART_INDEX.values()))
+        else:
+            cells.append("none significant" if domain in PAPER_NOT_SIGNIFICANT else "— (not in the paper)")
+        lines.append(_row([domain, *cells]))
+
+    columns = _methods_of(fig2)
+    header = [_row(["domain", *(method_name(m) for m in columns)]), "|---|" + "---|" * len(columns)]
+    lines += ["", "## Figure 2: learning curves, mean return at iteration 0 → last (paper in brackets)", "", *header]
+    for domain, methods in fig2.items():
+        lines.append(_row([domain, *(_start_end(methods[m], PAPER_CURVES.get((2, domain), {}).get(m))
+                                     if m in methods else "—" for m in columns)]))
+    n_auc = min(auc_length(values) for methods in fig2.values() for values in methods.values())
+    lines += ["", f"## Figure 2: area under the first {n_auc} iterations (sum of mean returns, mean [95 % t-CI])", "",
+              *header]
+    for domain, methods in fig2.items():
+        lines.append(_row([domain, *(_num_ci(auc_values(methods, m)) if m in methods else "—" for m in columns)]))
+    return lines
+
+
+def _figure3_markdown(domain: str, methods: dict[str, np.ndarray], novel_rounds: int) -> list[str]:
+    n = n_seeds_of({domain: methods})
+    n_auc = min(auc_length(values) for values in methods.values())
+    lines = ["", f"## Figure 3: {domain} as a novel domain ({n} seeds)", "", *_warning_lines(n),
+             _row(["method", "start → end (paper)", f"jumpstart over {method_name('PG')}",
+                   f"AUC first {n_auc} it. [95 % CI]"]), "|---|---|---|---|"]
+    for method, values in methods.items():
+        jump = "—" if method == "PG" else _pct_ci(jumpstart_values(methods, method))
+        lines.append(_row([method_name(method), _start_end(values, PAPER_CURVES.get((3, domain), {}).get(method)),
+                           jump, _num_ci(auc_values(methods, method, n_auc))]))
+    if "PG" in methods and novel_rounds > 0 and methods["PG"].shape[1] > novel_rounds:
+        # The lifelong methods had `novel_rounds` rounds of each novel task before their curve starts: PG with as many
+        # samples is PG's curve `novel_rounds` iterations on — the row to compare their start and area with.
+        shifted = methods["PG"][:, novel_rounds:]
+        curves = {"PG": methods["PG"], "shifted": shifted}
+        # The same number of iterations as the other rows, or no area at all (a shortened run's curves can be too
+        # short): a sum over fewer iterations would look better than theirs for no reason.
+        area = (_num_ci(auc_values(curves, "shifted", n_auc)) if shifted.shape[1] >= n_auc
+                else f"n/a (curve shorter than {n_auc} iterations)")
+        lines.append(_row([f"{method_name('PG')}, {novel_rounds} iteration(s) on (same samples)", _start_end(shifted),
+                           _pct_ci(jumpstart_values(curves, "shifted")), area]))
+    return lines
 
 
 def summary_markdown(
@@ -208,83 +388,19 @@ def summary_markdown(
     protocol: str = "paper",
 ) -> str:
     """
-    The tables of the report: jumpstart beside the paper's, curves start → end, areas under the curves.
+    The tables of the report: jumpstart beside the paper's, curves start → end, areas under the curves. Methods
+    are named by :func:`method_name`, as in the CSV files and the figures; with fewer than :data:`MIN_SEEDS` seeds
+    each section opens with :func:`few_seeds_warning`.
 
+    :param fig2: Figure 2's ``{domain: {method: (n_seeds, n_points)}}`` (:func:`domain_curves`), or ``None``.
+    :param fig3: Figure 3's, or ``None``.
     :param novel_rounds: Rounds of each novel task before Figure 3's curves (adds PG shifted by as many iterations).
     :param protocol: Figure 2's protocol (``"paper"`` or ``"authors"``): named in the headings, with its PG start.
     """
     lines: list[str] = []
     if fig2:
-        n = next(iter(next(iter(fig2.values())).values())).shape[0]
-        shown = [m for m in JUMPSTART_NAMES if any(m in v for v in fig2.values())]
-        names = JUMPSTART_NAMES
-        lines += [f"## Figure 2, {protocol} protocol: jumpstart over PG ({n} seeds, mean [95 % t-CI])", "",
-                  f"Baseline: {PG_START.get(protocol, protocol)}; see docs/protocols.md.", "",
-                  "| domain | " + " | ".join(names[m] for m in shown)
-                  + " | Cross-Domain − PG-ELLA (paired) | paper PG-ELLA / Cross-Domain |",
-                  "|---|" + "---|" * (len(shown) + 2)]
-        for domain, methods in fig2.items():
-            cells = []
-            for method in shown:
-                if method in methods:
-                    mean, low, high = t_interval(jumpstart_values(methods, method))
-                    cells.append(f"{_pct(mean)} [{_pct(low)}, {_pct(high)}]")
-                else:
-                    cells.append("—")
-            if "PGELLA" in methods and "CrossDomainPGELLA" in methods:
-                diff = jumpstart_values(methods, "CrossDomainPGELLA") - jumpstart_values(methods, "PGELLA")
-                mean, low, high = t_interval(diff)
-                cells.append(f"{_pct(mean)} [{_pct(low)}, {_pct(high)}]")
-            else:
-                cells.append("—")
-            paper = PAPER_JUMPSTART.get(domain)
-            cells.append("none significant" if paper is None else f"{_pct(paper[0])} / {_pct(paper[1])}")
-            lines.append(f"| {domain} | " + " | ".join(cells) + " |")
-        lines += ["", "## Figure 2: learning curves, mean return at iteration 0 → last (paper in brackets)", "",
-                  "| domain | " + " | ".join(next(iter(fig2.values()))) + " |",
-                  "|---|" + "---|" * len(next(iter(fig2.values())))]
-        for domain, methods in fig2.items():
-            cells = []
-            for method, values in methods.items():
-                mean = values.mean(axis=0)
-                cell = f"{mean[0]:.0f} → {mean[-1]:.0f}"
-                paper = PAPER_CURVES.get((2, domain), {}).get(method)
-                if paper:
-                    cell += f" ({paper[0]} → {paper[1]})"
-                cells.append(cell)
-            lines.append(f"| {domain} | " + " | ".join(cells) + " |")
-        lines += ["", f"## Figure 2: area under the first {AUC_ITERATIONS} iterations (sum of mean returns)", "",
-                  "| domain | " + " | ".join(next(iter(fig2.values()))) + " |",
-                  "|---|" + "---|" * len(next(iter(fig2.values())))]
-        for domain, methods in fig2.items():
-            cells = []
-            for method in methods:
-                mean, low, high = t_interval(auc_values(methods, method))
-                cells.append(f"{mean:.0f} [{low:.0f}, {high:.0f}]")
-            lines.append(f"| {domain} | " + " | ".join(cells) + " |")
+        lines += _figure2_markdown(fig2, protocol)
     if fig3:
         for domain, methods in fig3.items():
-            n = next(iter(methods.values())).shape[0]
-            lines += ["", f"## Figure 3: {domain} as a novel domain ({n} seeds)", "",
-                      f"| method | start → end (paper) | jumpstart over PG | AUC first {AUC_ITERATIONS} it. "
-                      f"[95 % CI] |", "|---|---|---|---|"]
-            for method, values in methods.items():
-                mean = values.mean(axis=0)
-                paper = PAPER_CURVES.get((3, domain), {}).get(method)
-                start_end = f"{mean[0]:.0f} → {mean[-1]:.0f}" + (f" ({paper[0]} → {paper[1]})" if paper else "")
-                if method == "PG":
-                    jump = "—"
-                else:
-                    jm, jl, jh = t_interval(jumpstart_values(methods, method))
-                    jump = f"{_pct(jm)} [{_pct(jl)}, {_pct(jh)}]"
-                am, al, ah = t_interval(auc_values(methods, method))
-                lines.append(f"| {method} | {start_end} | {jump} | {am:.0f} [{al:.0f}, {ah:.0f}] |")
-            if "PG" in methods and novel_rounds > 0 and methods["PG"].shape[1] > novel_rounds:
-                # The lifelong methods had `novel_rounds` rounds of each novel task before their curve starts: PG
-                # with as many samples is PG's curve `novel_rounds` iterations on.
-                shifted = {"PG": methods["PG"][:, novel_rounds:]}
-                am, al, ah = t_interval(auc_values(shifted, "PG"))
-                start = shifted["PG"].mean(axis=0)[0]
-                lines.append(f"| PG, {novel_rounds} iteration(s) on (same samples) | {start:.0f}"
-                             f" → | — | {am:.0f} [{al:.0f}, {ah:.0f}] |")
+            lines += _figure3_markdown(domain, methods, novel_rounds)
     return "\n".join(lines) + "\n"

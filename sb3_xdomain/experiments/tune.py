@@ -45,11 +45,9 @@ objective scored for PG-ELLA, so that the baseline's knowledge base is tuned as 
 from __future__ import annotations
 
 import argparse
-import concurrent.futures
 import copy
 import json
 import math
-import multiprocessing
 import pathlib
 import sys
 from typing import Any
@@ -57,6 +55,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from sb3_xdomain.cdpgella.search_space import KNOWLEDGE_DIMENSIONS, learner_dimensions, suggest
 from sb3_xdomain.experiments.config import (
     default_hyperparams_path,
     hyperparams_of,
@@ -66,61 +65,36 @@ from sb3_xdomain.experiments.config import (
 )
 from sb3_xdomain.experiments.protocol import run_lifelong_seed
 from sb3_xdomain.experiments.results import domain_curves, write_text_atomic
+from sb3_xdomain.experiments.runner import add_runner_arguments, run_jobs
 
 DEFAULT_SUITE_SEEDS = (1000, 1001, 1002)
 MU_PAPER = math.exp(-5)
 
 
 STAGES: tuple[str, ...] = ("base", "cross", "pgella")
-WEIGHTINGS = ["cost", "fisher", "shifted"]
 #: The method each stage's objective scores.
 STAGE_METHOD: dict[str, str] = {"base": "PG", "cross": "CrossDomainPGELLA", "pgella": "PGELLA"}
+#: The knowledge-base space each lifelong stage searches.
+STAGE_SPACE: dict[str, str] = {"cross": "cdpgella", "pgella": "pgella"}
 #: eNAC iterations of each curve, by stage (``--eval-iterations`` overrides).
 STAGE_EVAL_ITERATIONS: dict[str, int] = {"base": 50, "cross": 10, "pgella": 10}
 
 
-def _pick(trial: Any, fixed: dict[str, Any], kind: str, name: str, *args: Any, **kwargs: Any) -> Any:
-    """``trial.suggest_<kind>(name, ...)``, or the value ``fixed`` holds for ``name`` (not searched)."""
-    if name in fixed:
-        return fixed[name]
-    return getattr(trial, f"suggest_{kind}")(name, *args, **kwargs)
-
-
-def suggest(trial: Any, stage: str, fixed: dict[str, Any] | None = None) -> dict[str, dict[str, Any]]:
+def suggest_stage(
+    trial: Any, stage: str, fixed: dict[str, Any] | None = None, base_learner: str = "ars"
+) -> dict[str, dict[str, Any]]:
     """
-    The search space of a stage: ``{section: {key: value}}`` to merge into the base configuration.
+    The search space of a stage, from the package's one space (:mod:`sb3_xdomain.cdpgella.search_space`):
+    ``{section: {key: value}}`` to merge into the base configuration. ``base``: the base learner's step, own
+    settings and σ (the ``common`` section); ``cross`` and ``pgella``: the knowledge base of each method.
 
     :param fixed: Parameters held at a value instead of searched (``--fix NAME=VALUE``).
+    :param base_learner: The learner of the ``base`` stage (the configuration's ``common.base_learner``).
     """
-    fixed = fixed or {}
     if stage == "base":
-        return {
-            "common": {
-                "learning_rate": _pick(trial, fixed, "float", "learning_rate", 1e-4, 0.3, log=True),
-                "normalize_step": _pick(trial, fixed, "categorical", "normalize_step", [False, True]),
-                "sigma": _pick(trial, fixed, "float", "sigma", 0.2, 2.0, log=True),
-            }
-        }
-    if stage == "cross":
-        return {
-            "CrossDomainPGELLA": {
-                "n_components": _pick(trial, fixed, "int", "n_components", 1, 8),
-                "latent_dim": _pick(trial, fixed, "int", "latent_dim", 2, 12),
-                "hessian_weighting": _pick(trial, fixed, "categorical", "hessian_weighting", WEIGHTINGS),
-                "update_rule": _pick(trial, fixed, "categorical", "update_rule", ["exact", "gradient"]),
-                "rollout_from": _pick(trial, fixed, "categorical", "rollout_from", ["alpha", "theta"]),
-                "psi_init": _pick(trial, fixed, "categorical", "psi_init", ["fit", "identity", "random"]),
-            },
-        }
-    if stage == "pgella":
-        return {
-            "PGELLA": {
-                "n_components": _pick(trial, fixed, "int", "n_components", 1, 8),
-                "hessian_weighting": _pick(trial, fixed, "categorical", "hessian_weighting", WEIGHTINGS),
-                "update_rule": _pick(trial, fixed, "categorical", "update_rule", ["exact", "gradient"]),
-                "rollout_from": _pick(trial, fixed, "categorical", "rollout_from", ["alpha", "theta"]),
-            }
-        }
+        return {"common": suggest(trial, learner_dimensions(base_learner), fixed)}
+    if stage in STAGE_SPACE:
+        return {STAGE_METHOD[stage]: suggest(trial, KNOWLEDGE_DIMENSIONS[STAGE_SPACE[stage]], fixed)}
     raise ValueError(f"unknown stage {stage!r}; known: {STAGES}")
 
 
@@ -188,9 +162,6 @@ def _storage(path: str) -> Any:
 def _worker(args: dict[str, Any], n_trials: int, sampler_seed: int) -> None:
     import optuna
 
-    from sb3_xdomain.experiments.reproduce import limit_threads
-
-    limit_threads()
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     base = load_config(args["base"])
     base["protocol"].update(args["protocol_changes"])
@@ -199,7 +170,8 @@ def _worker(args: dict[str, Any], n_trials: int, sampler_seed: int) -> None:
                               sampler=optuna.samplers.TPESampler(seed=sampler_seed, n_startup_trials=12))
 
     def objective(trial: optuna.Trial) -> float:
-        config = merge(base, suggest(trial, args["stage"], args["fixed"]))
+        learner = base["common"].get("base_learner", "ars")
+        config = merge(base, suggest_stage(trial, args["stage"], args["fixed"], learner))
         try:
             value, parts = score(config, method, tuple(args["suite_seeds"]), args["eval_iterations"])
         except (ValueError, FloatingPointError, np.linalg.LinAlgError) as error:
@@ -218,7 +190,7 @@ def main(argv: list[str] | None = None) -> int:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--stage", choices=list(STAGES), default="cross")
     parser.add_argument("--trials", type=int, default=60, help="Trials in all (split over --jobs workers).")
-    parser.add_argument("--jobs", type=int, default=1, help="Worker processes sharing the study.")
+    add_runner_arguments(parser, "Worker processes sharing the study.")
     parser.add_argument("--storage", required=True, help="Optuna storage: an RDB URL or a journal file (.log).")
     parser.add_argument("--study-name", default=None, help="Default: reproduce-<stage>.")
     parser.add_argument("--out", required=True, help="Folder for trials.csv, best.json and reproduce.yml.")
@@ -255,14 +227,8 @@ def main(argv: list[str] | None = None) -> int:
            "eval_iterations": args.eval_iterations}
     if remaining:
         shares = [remaining // args.jobs + (i < remaining % args.jobs) for i in range(args.jobs)]
-        if args.jobs <= 1:
-            _worker(job, remaining, args.seed)
-        else:
-            context = multiprocessing.get_context("spawn")
-            with concurrent.futures.ProcessPoolExecutor(args.jobs, mp_context=context) as pool:
-                futures = [pool.submit(_worker, job, n, args.seed + i) for i, n in enumerate(shares) if n]
-                for future in futures:
-                    future.result()
+        workers = [{"args": job, "n_trials": n, "sampler_seed": args.seed + i} for i, n in enumerate(shares) if n]
+        run_jobs(_worker, workers, args.jobs, args.backend, args.scheduler, description="workers", verbose=False)
 
     study = optuna.load_study(study_name=study_name, storage=_storage(args.storage))
     out = pathlib.Path(args.out)
@@ -271,7 +237,8 @@ def main(argv: list[str] | None = None) -> int:
     frame.to_csv(out / "trials.csv", index=False)
     best = study.best_trial
     base = load_config(args.base)
-    config = merge(base, suggest(optuna.trial.FixedTrial(best.params), args.stage, fixed))
+    learner = base["common"].get("base_learner", "ars")
+    config = merge(base, suggest_stage(optuna.trial.FixedTrial(best.params), args.stage, fixed, learner))
     summary = {"study": study_name, "stage": args.stage, "n_trials": len(study.trials), "best_value": best.value,
                "best_params": best.params, "best_parts": best.user_attrs, "suite_seeds": args.suite_seeds,
                "eval_iterations": args.eval_iterations, "protocol_changes": protocol_changes, "fixed": fixed,

@@ -1,0 +1,452 @@
+"""Callbacks that run after each lifelong round: the knowledge-base update, the Lasso re-encoding, evaluation,
+the Monitor record of training and the end-of-training report; the per-task report of the env rl-zoo3's ``enjoy``
+plays (:class:`TaskReturnsVecEnv`); and the zero-policy return that the normalised returns are relative to
+(:func:`zero_policy_return`, :func:`normalized_return`)."""
+
+from __future__ import annotations
+
+import csv
+import os
+import time
+import warnings
+import zlib
+from collections.abc import Mapping, Sequence
+from typing import Any, Protocol
+
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback, ProgressBarCallback
+from stable_baselines3.common.monitor import ResultsWriter
+from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
+
+from sb3_xdomain.common.sampling import BatchedSampler, make_sampler
+from sb3_xdomain.common.task_stream import MultiDomainTaskStream
+
+
+class LifelongModel(Protocol):
+    """What these callbacks use of :class:`~sb3_xdomain.CrossDomainPGELLA` (and PGELLA, PG): public methods only,
+    so that the algorithm imports its callbacks and not the other way round."""
+
+    task_stream: MultiDomainTaskStream
+    num_timesteps: int
+    horizon: int | None
+
+    @property
+    def n_rounds(self) -> int: ...
+
+    def update_knowledge_basis(self) -> dict[str, float]: ...
+
+    def reencode_pending_tasks(self) -> int: ...
+
+    def evaluate_tasks(self, n_trajectories: int = 20, deterministic: bool = True,
+                       rng: np.random.Generator | None = None) -> dict[str, float]: ...
+
+    def task_group(self, task: str) -> str: ...
+
+
+#: Trajectories of the zero policy that a task's zero-policy return R0 is the mean of (as ``evaluate_tasks``).
+ZERO_POLICY_TRAJECTORIES = 20
+
+
+def zero_policy_return(model: LifelongModel, task: str, n_trajectories: int = ZERO_POLICY_TRAJECTORIES) -> float | None:
+    """
+    R0, the mean return of the zero policy (θ = 0 and σ = 0: the zero action) on a task: the scale that makes returns
+    of domains whose costs differ by 100× comparable (:func:`normalized_return`), as the README's "gain" is.
+
+    The start states are drawn from a generator of its own, seeded by the task's name, so that R0 is the same in
+    every run and model and the training generator is never touched (nothing learned changes); and the rollouts go
+    through a sampler of their own, so that the model's samplers keep only the training's episodes (their
+    ``is_success``).
+
+    :param model: The model whose stream holds the task (and whose ``horizon`` the rollouts have).
+    :param task: The task's name.
+    :param n_trajectories: Trajectories to average.
+    :return: R0, or ``None`` if the zero policy's rollouts fail the sampler's checks (an unstable system left
+        uncontrolled can leave the supported scale); a warning says so.
+    """
+    stream_task = model.task_stream.task(task)
+    rng = np.random.default_rng(zlib.crc32(task.encode()))
+    # The zero action does not depend on the bias feature: the policy goes without it.
+    theta = np.zeros((stream_task.action_dim, stream_task.observation_dim))
+    env = stream_task.env
+    if not isinstance(make_sampler(env, model.horizon, False, task), BatchedSampler):
+        # An env stepped episode by episode is the user's own object: stepping it here would run episodes outside
+        # the timestep count (and into its Monitor). Use a fresh copy when the task has a factory; else no R0.
+        if stream_task.make_env is None:
+            return None
+        env = stream_task.make_env()
+    try:
+        sampler = make_sampler(env, model.horizon, False, task)
+        batch = sampler.sample(theta, 0.0, n_trajectories, rng)
+    except ValueError as error:
+        warnings.warn(f"No zero-policy return for task {task!r}, so no normalised return for it: {error}",
+                      stacklevel=2)
+        return None
+    value = float(np.mean(batch.returns))
+    return value if np.isfinite(value) else None
+
+
+def normalized_return(value: float, zero_return: float | None) -> float | None:
+    """
+    A return relative to its task's zero-policy return R0: (R − R0) / |R0|; 0 is the zero policy, +0.5 recovers
+    half of R0's cost (for negative returns, 1 is a return of 0). ``None`` where R0 is unknown or 0.
+
+    :param value: The return R.
+    :param zero_return: R0 (:func:`zero_policy_return`).
+    """
+    if zero_return is None or zero_return == 0:
+        return None
+    return (float(value) - zero_return) / abs(zero_return)
+
+
+def format_task_returns(
+    returns: Mapping[str, Sequence[float]],
+    groups: Mapping[str, str],
+    zero_returns: Mapping[str, float | None] | None = None,
+) -> list[str]:
+    """
+    The lines of a per-task and per-domain table of returns: each task's mean (± std over its values, if several),
+    with ``zero_returns`` its normalised return; then each domain's mean over its tasks (each task weighs the same)
+    and, with ``zero_returns``, the mean normalised return over the domains (each domain weighs the same).
+
+    :param returns: Task name → its returns (episodes, or one evaluated mean).
+    :param groups: Task name → its domain.
+    :param zero_returns: Task name → R0, for the normalised column.
+    """
+    lines = [f"  {'task':<12} {'domain':<10} {'return':>18}" + ("  normalised" if zero_returns is not None else "")]
+    by_group: dict[str, list[tuple[float, float | None]]] = {}
+    for task, values in returns.items():
+        mean = float(np.mean(values))
+        spread = f"{mean:.2f} +/- {np.std(values):.2f}" if len(values) > 1 else f"{mean:.2f}"
+        norm = None if zero_returns is None else normalized_return(mean, zero_returns.get(task))
+        cell = "" if zero_returns is None else f"  {'n/a' if norm is None else f'{norm:+.3f}':>10}"
+        lines.append(f"  {task:<12} {groups.get(task, '?'):<10} {spread:>18}{cell}")
+        by_group.setdefault(groups.get(task, "?"), []).append((mean, norm))
+    lines.append("Per domain (mean over its tasks):")
+    domain_norms = []
+    for group, items in by_group.items():
+        norms = [norm for _, norm in items if norm is not None]
+        cell = ""
+        if zero_returns is not None and norms:
+            domain_norms.append(float(np.mean(norms)))
+            cell = f"  {domain_norms[-1]:+10.3f}"
+        lines.append(f"  {group:<23} {np.mean([mean for mean, _ in items]):>18.2f}{cell}")
+    if domain_norms:
+        lines.append(f"Mean normalised return over {len(domain_norms)} domain(s): {np.mean(domain_norms):+.3f}")
+    return lines
+
+
+class _RoundCallback(BaseCallback):
+    """A callback of :class:`~sb3_xdomain.CrossDomainPGELLA` acting at the end of every ``every``-th round."""
+
+    model: LifelongModel  # type: ignore[assignment]
+
+    def __init__(self, every: int = 1, verbose: int = 0) -> None:
+        super().__init__(verbose)
+        if int(every) < 1:
+            raise ValueError(f"every must be a positive number of rounds, not {every}.")
+        self.every = int(every)
+
+    def _init_callback(self) -> None:
+        if not hasattr(self.model, "update_knowledge_basis"):
+            raise TypeError(
+                f"{type(self).__name__} works with CrossDomainPGELLA, PGELLA and PG, not {type(self.model)}."
+            )
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_rollout_end(self) -> None:
+        # Count the model's rounds (not this callback's calls) so a schedule carries over from one learn() to the
+        # next and across save/load.
+        if self.model.n_rounds % self.every == 0:
+            self._on_round()
+
+    def _on_round(self) -> None:
+        raise NotImplementedError
+
+
+class BasisUpdateCallback(_RoundCallback):
+    """
+    Updates the shared repository L and the projection Ψ_g of the groups met since the last update (paper eq. 6–7,
+    or the exact alternating solves, per the model's ``update_rule``), and logs ``train/objective``,
+    ``train/delta_L``, ``train/delta_psi`` and ``train/n_nonzero_codes``.
+
+    The model adds one with ``every=update_every`` unless you pass your own to ``learn``.
+
+    :param every: Update every this many rounds (the tasks of the rounds in between are all taken into account:
+        their statistics are already in the knowledge base).
+    :param verbose: Verbosity level.
+    """
+
+    def _on_round(self) -> None:
+        self.model.update_knowledge_basis()
+
+
+class ReencodeCallback(_RoundCallback):
+    """
+    Re-encodes s_t with the Lasso in the current basis Ψ_g L for the tasks met since the last re-encoding (paper
+    §5.2; "for computationally demanding domains, we can update s_t less frequently"), after reviving columns of L
+    that no task uses.
+
+    The model adds one with ``every=reencode_every`` unless you pass your own to ``learn``.
+
+    :param every: Re-encode every this many rounds.
+    :param verbose: Verbosity level.
+    """
+
+    def _on_round(self) -> None:
+        self.model.reencode_pending_tasks()
+
+
+class StopTrainingWhenAllTasksSeen(BaseCallback):
+    """
+    Stops ``learn`` once every task of the stream has been met at least once (the paper's protocol, §7).
+
+    :param min_rounds: Do not stop before this many rounds.
+    :param verbose: Verbosity level.
+    """
+
+    model: LifelongModel  # type: ignore[assignment]
+
+    def __init__(self, min_rounds: int = 0, verbose: int = 0) -> None:
+        super().__init__(verbose)
+        self.min_rounds = min_rounds
+
+    def _on_step(self) -> bool:
+        stream = self.model.task_stream
+        done = stream.all_seen and stream.round >= self.min_rounds
+        if done and self.verbose >= 1:
+            print(f"All {stream.n_tasks} tasks seen after {stream.round} rounds: stopping.")
+        return not done
+
+
+class LifelongEvaluationCallback(BaseCallback):
+    """
+    Evaluates the transferred policy θ_t of every task seen so far (the lifelong goal: do well on all tasks met,
+    paper §4), every ``eval_freq`` rounds.
+
+    Logs ``eval/return/<task>``, ``eval/group_return/<group>`` and ``eval/mean_return``; keeps every evaluation in
+    :attr:`history` (a list of dicts) and, with ``log_path``, appends it to a CSV file.
+
+    :param eval_freq: Evaluate every this many rounds.
+    :param n_trajectories: Trajectories per task and evaluation.
+    :param deterministic: Roll out the mean action Θ_t x (no exploration noise).
+    :param seed: Seed of the evaluation's own generator (it never touches the training generator).
+    :param log_path: Optional CSV file for the history.
+    :param verbose: Verbosity level.
+    """
+
+    model: LifelongModel  # type: ignore[assignment]
+
+    def __init__(
+        self,
+        eval_freq: int = 10,
+        n_trajectories: int = 20,
+        deterministic: bool = True,
+        seed: int | None = 0,
+        log_path: str | None = None,
+        verbose: int = 0,
+    ) -> None:
+        super().__init__(verbose)
+        self.eval_freq = int(eval_freq)
+        self.n_trajectories = int(n_trajectories)
+        self.deterministic = deterministic
+        self.seed = seed
+        self.log_path = log_path
+        self.history: list[dict[str, Any]] = []
+        self._rounds = 0
+        self._rng = np.random.default_rng(seed)
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_rollout_end(self) -> None:
+        self._rounds += 1
+        if self._rounds % self.eval_freq == 0:
+            self.evaluate()
+
+    def evaluate(self) -> dict[str, Any]:
+        """Evaluate every task seen so far now; returns the row added to :attr:`history`."""
+        returns = self.model.evaluate_tasks(
+            n_trajectories=self.n_trajectories, deterministic=self.deterministic, rng=self._rng
+        )
+        row: dict[str, Any] = {"round": self.model.task_stream.round, "timesteps": self.model.num_timesteps}
+        by_group: dict[str, list[float]] = {}
+        for task, value in returns.items():
+            row[task] = value
+            self.logger.record(f"eval/return/{task}", value, exclude="stdout")
+            by_group.setdefault(self.model.task_group(task), []).append(value)
+        for group, values in by_group.items():
+            self.logger.record(f"eval/group_return/{group}", float(np.mean(values)), exclude="stdout")
+        if returns:
+            row["mean_return"] = float(np.mean(list(returns.values())))
+            self.logger.record("eval/mean_return", row["mean_return"])
+        self.history.append(row)
+        if self.log_path is not None:
+            self._append_csv(row)
+        if self.verbose >= 1:
+            print(f"Round {row['round']}: mean return over {len(returns)} tasks = {row.get('mean_return')}")
+        return row
+
+    def _append_csv(self, row: dict[str, Any]) -> None:
+        directory = os.path.dirname(self.log_path or "")
+        if directory:
+            os.makedirs(directory, exist_ok=True)
+        with open(self.log_path, "a", newline="") as handle:  # type: ignore[arg-type]
+            writer = csv.writer(handle)
+            for key, value in row.items():
+                if key not in ("round", "timesteps"):
+                    writer.writerow([row["round"], row["timesteps"], key, value])
+
+
+class RoundProgressBarCallback(ProgressBarCallback):
+    """SB3's progress bar, advanced by the environment steps of each round (``on_step`` is called once a round)."""
+
+    def _on_training_start(self) -> None:
+        super()._on_training_start()
+        self._last_timesteps = self.model.num_timesteps
+
+    def _on_step(self) -> bool:
+        self.pbar.update(self.model.num_timesteps - self._last_timesteps)
+        self._last_timesteps = self.model.num_timesteps
+        return True
+
+
+class MonitorRecordCallback(BaseCallback):
+    """
+    SB3's Monitor file of a lifelong learner's training: one row per trajectory, ``r`` (its return), ``l`` (its
+    length) and ``t`` (seconds since the file was opened), with the extra columns ``task`` and ``group`` (its domain),
+    written with SB3's ``ResultsWriter`` under SB3's header line, so that ``stable_baselines3.common.monitor.
+    load_results``, ``results_plotter`` and rl-zoo3's ``plot_train`` read it. (``learn`` samples every task's own
+    environment, never the stream's Gymnasium view, so a ``Monitor`` around the stream stays empty.)
+
+    The rows are read from the ``infos`` of each ``on_step``: ``infos[i]["episode"]`` and ``infos[i]["task"]`` at
+    each trajectory's end. ``r`` is on its task's own scale: domains differ by 100×, so filter by ``task`` or
+    ``group`` (``load_results(folder).groupby("group")``) to compare like with like. A second ``learn`` with the
+    same callback appends to the file.
+
+    :param path: The file, named as SB3's ``Monitor`` names its own: a folder gets ``monitor.csv``, a name not ending
+        in ``monitor.csv`` gets ``.monitor.csv`` appended (the zoo writes ``<log folder>/0.monitor.csv``).
+    :param verbose: Verbosity level.
+    """
+
+    model: LifelongModel  # type: ignore[assignment]
+
+    def __init__(self, path: str | os.PathLike[str], verbose: int = 0) -> None:
+        super().__init__(verbose)
+        self.path = os.fspath(path)
+        self._writer: ResultsWriter | None = None
+        self._t_start: float | None = None
+
+    def _on_training_start(self) -> None:
+        # Opened here, not in __init__: rl-zoo3 builds its callbacks before the env whose Monitor creates the same file.
+        if self._t_start is None:
+            self._t_start = time.time()
+            spec = getattr(self.model.task_stream, "spec", None)
+            header = {"t_start": self._t_start, "env_id": str(None if spec is None else spec.id)}
+            self._writer = ResultsWriter(self.path, header=header, extra_keys=("task", "group"))
+        elif self._writer is None:
+            self._writer = ResultsWriter(self.path, extra_keys=("task", "group"), override_existing=False)
+
+    def _on_step(self) -> bool:
+        assert self._writer is not None and self._t_start is not None
+        for info in self.locals.get("infos", ()):
+            episode = info.get("episode")
+            if episode is None:
+                continue
+            task = info.get("task")
+            self._writer.write_row({
+                "r": round(float(episode["r"]), 6), "l": int(episode["l"]), "t": round(time.time() - self._t_start, 6),
+                "task": task, "group": None if task is None else self.model.task_group(task),
+            })
+        return True
+
+    def _on_training_end(self) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Close the file (a later ``learn`` with this callback opens it again and appends)."""
+        if self._writer is not None:
+            self._writer.close()
+            self._writer = None
+
+
+class TaskReturnsReportCallback(BaseCallback):
+    """
+    At the end of ``learn``, prints the return of θ_t on every task learned, the task's normalised return
+    (:func:`normalized_return`) and each domain's mean (:func:`format_task_returns`): one mean over all tasks would
+    mix domains whose scales differ by 100×. The evaluation uses a generator of its own (``evaluate_tasks``).
+
+    :param n_trajectories: Trajectories per task.
+    :param deterministic: Roll out the mean action Θ_t x.
+    :param seed: Seed of the evaluation's generator.
+    :param verbose: Verbosity level (0: evaluate without printing).
+    """
+
+    model: LifelongModel  # type: ignore[assignment]
+
+    def __init__(self, n_trajectories: int = 20, deterministic: bool = True, seed: int = 0, verbose: int = 1) -> None:
+        super().__init__(verbose)
+        self.n_trajectories = int(n_trajectories)
+        self.deterministic = deterministic
+        self.seed = seed
+        #: The latest report's lines.
+        self.lines: list[str] = []
+        self._reported_at: int | None = None
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_training_end(self) -> None:
+        # rl-zoo3 calls on_training_end of its first callback once more after learn: report once per training.
+        steps = self.model.num_timesteps
+        if self._reported_at == steps:
+            return
+        self._reported_at = steps
+        returns = self.model.evaluate_tasks(n_trajectories=self.n_trajectories, deterministic=self.deterministic,
+                                            rng=np.random.default_rng(self.seed))
+        groups = {task: self.model.task_group(task) for task in returns}
+        zero = {task: zero_policy_return(self.model, task) for task in returns}
+        title = (f"Returns of the learned policies θ_t after {steps} steps ({self.n_trajectories} "
+                 f"trajectories per task{', mean action' if self.deterministic else ''}; normalised: (R - R0) / |R0|, "
+                 "R0 the zero policy's return):")
+        self.lines = [title, *format_task_returns({task: [value] for task, value in returns.items()}, groups, zero)]
+        if self.verbose >= 1:
+            print("\n".join(self.lines))
+
+
+class TaskReturnsVecEnv(VecEnvWrapper):
+    """
+    The env that rl-zoo3's ``enjoy`` plays (the zoo wraps it), keeping each finished episode's return by the
+    ``task`` (and ``group``) of its last ``info``; when ``enjoy`` closes it, it prints the mean reward per task and per
+    domain (:func:`format_task_returns`), which rl-zoo3's one "Mean reward" over all episodes does not say.
+
+    :param venv: The env rl-zoo3 built.
+    """
+
+    def __init__(self, venv: VecEnv) -> None:
+        super().__init__(venv)
+        self._running = np.zeros(self.num_envs)
+        self.episodes: dict[str, list[float]] = {}
+        self.groups: dict[str, str] = {}
+
+    def reset(self) -> Any:
+        self._running[:] = 0.0
+        return self.venv.reset()
+
+    def step_wait(self) -> Any:
+        observations, rewards, dones, infos = self.venv.step_wait()
+        self._running += rewards
+        for i in np.flatnonzero(dones):
+            if infos[i].get("task") is not None:
+                self.episodes.setdefault(infos[i]["task"], []).append(float(self._running[i]))
+                self.groups[infos[i]["task"]] = str(infos[i].get("group", "?"))
+            self._running[i] = 0.0
+        return observations, rewards, dones, infos
+
+    def close(self) -> None:
+        if self.episodes:
+            print(f"Mean reward per task ({sum(map(len, self.episodes.values()))} episodes; the mean over all tasks "
+                  "above mixes domains whose scales differ):")
+            print("\n".join(format_task_returns(self.episodes, self.groups)))
+        self.venv.close()

@@ -1,0 +1,514 @@
+"""What every lifelong learner of the package does as an SB3 algorithm, around its own rounds.
+
+:class:`LifelongAlgorithm` is to :class:`~sb3_xdomain.CrossDomainPGELLA` what SB3's ``OnPolicyAlgorithm`` is to
+``PPO``: the learning loop (rounds of a :class:`~sb3_xdomain.MultiDomainTaskStream`, counted as SB3 counts an
+on-policy algorithm with ``n_envs = n_trajectories``), the callbacks, logging, ``predict`` on a task's own or the
+stream's padded observation, ``evaluate_tasks``, ``set_env`` and the pickle-free ``save``/``load``. A subclass
+provides the round (:meth:`collect_round`), the knowledge (``knowledge``: a
+:class:`~sb3_xdomain.knowledge.LifelongKnowledge`) and its updates (``update_knowledge_basis``,
+``reencode_pending_tasks``, triggered by the default callbacks).
+"""
+
+from __future__ import annotations
+
+import copy
+import io
+import pathlib
+import time
+import warnings
+from collections.abc import Iterable
+from typing import Any, TypeVar
+
+import numpy as np
+import torch as th
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ConvertCallback
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
+from stable_baselines3.common.utils import safe_mean
+
+from sb3_xdomain.cdpgella.callbacks import (
+    BasisUpdateCallback,
+    ReencodeCallback,
+    RoundProgressBarCallback,
+    normalized_return,
+    zero_policy_return,
+)
+from sb3_xdomain.cdpgella.environments import resolve_task_stream
+from sb3_xdomain.cdpgella.persistence import load_model, save_model
+from sb3_xdomain.cdpgella.policies import TaskPolicy
+from sb3_xdomain.cdpgella.sb3_interface import SB3Interface
+from sb3_xdomain.cdpgella.tasks import bind_to_stream, learned_policy, new_record, resolve_name, starting_policy
+from sb3_xdomain.common.sampling import TrajectorySampler, make_sampler
+from sb3_xdomain.common.task_stream import MultiDomainTaskStream, Task
+
+SelfLifelongAlgorithm = TypeVar("SelfLifelongAlgorithm", bound="LifelongAlgorithm")
+
+
+class LifelongAlgorithm(SB3Interface, BaseAlgorithm):
+    """
+    The SB3 side of a lifelong learner over a task stream (see the module docstring). Not used on its own.
+
+    A subclass sets, before :meth:`_setup_model`: ``knowledge``, ``task_stream``, ``n_trajectories``, ``horizon``,
+    ``update_every``, ``reencode_every``, ``base_learner``, ``_rng``, ``_task_info`` (the task records of
+    :mod:`sb3_xdomain.cdpgella.tasks`), ``_samplers``, ``_stream_state``, ``_last_round``, ``_last_sample``,
+    ``_quiet_rounds`` and ``_own_task_spaces`` (whether the model's spaces are its single env's own:
+    :func:`~sb3_xdomain.cdpgella.environments.resolve_task_stream`); and it implements :meth:`collect_round`,
+    ``start_weights``, ``update_knowledge_basis`` and ``reencode_pending_tasks``. SB3's parameters, policy
+    construction and seeding are :class:`~sb3_xdomain.cdpgella.sb3_interface.SB3Interface`'s.
+    """
+
+    task_stream: MultiDomainTaskStream | None
+
+    def collect_round(self, task: Task) -> dict[str, Any]:
+        """One round on ``task`` (sampling, the base learner, the record in the knowledge)."""
+        raise NotImplementedError
+
+    def _restore_stream_state(self) -> None:
+        assert self.task_stream is not None and self._stream_state is not None
+        try:
+            self.task_stream.set_state(self._stream_state)
+        except ValueError as error:
+            warnings.warn(f"The stream's saved position was not restored: {error}", stacklevel=3)
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "task_stream", "_samplers", "base_learner", "sigma_schedule",
+                "_quiet_rounds", "_last_sample"]
+
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        # The knowledge (L, every Ψ_g, s_t, α_t, Γ_t, the statistics) is stored as state dicts of tensors, so that
+        # get_parameters/set_parameters carry it and `torch.load(weights_only=True)` can read it back.
+        return ["policy", "knowledge"], []
+
+    # ------------------------------------------------------------------ tasks
+    @property
+    def n_rounds(self) -> int:
+        """Rounds of lifelong learning done so far."""
+        return self._n_updates
+
+    @property
+    def tasks(self) -> list[str]:
+        """The tasks learned so far, in the order they were first met."""
+        return self.knowledge.tasks
+
+    def task_group(self, task: int | str) -> str:
+        """The group (domain) of a learned task."""
+        return self.knowledge.task_groups[self._task_name(task)]
+
+    def learned_sigma(self, task: int | str) -> list[float] | None:
+        """The σ a learner that learns it (``"trnac"``) keeps for a task; ``None``: the model's ``sigma``."""
+        sigma = self._task_info[self._task_name(task)].get("sigma")
+        return None if sigma is None else list(sigma)
+
+    @property
+    def last_round(self) -> dict[str, Any]:
+        """What the latest round of :meth:`learn` did (task, group, mean return, steps, gradient norm)."""
+        return dict(self._last_round)
+
+    def _task_name(self, key: int | str) -> str:
+        """Resolve a task index (of the current stream) or name to a learned task's name."""
+        return resolve_name(self._task_info, key, self.task_stream)
+
+    def _resolve_task_policy(self, key: int | str, start_unlearned: bool = False) -> TaskPolicy:
+        if start_unlearned:
+            starting = starting_policy(self, key)
+            if starting is not None:
+                return starting
+        return learned_policy(self, self._task_name(key))
+
+    def transferred_weights(self, task: int | str) -> np.ndarray:
+        """θ_t as a matrix Θ_t (n_a × n_x): Ψ_g L s_t (PG-ELLA: L_g s_t; PG: α_t)."""
+        return self.knowledge.theta(self._task_name(task))
+
+    def _register_task(self, task: Task) -> None:
+        self._task_info.setdefault(task.name, new_record(task))["index"] = task.index
+
+    def sampler(self, task: Task) -> TrajectorySampler:
+        """The sampler of a task's trajectories (compiled where the domain allows; kept per task)."""
+        if task.name not in self._samplers:
+            self._samplers[task.name] = make_sampler(task.env, self.horizon, self.policy.use_bias, task.name)
+        return self._samplers[task.name]
+
+    def policy_shape(self, task: Task) -> tuple[int, int]:
+        """The shape (n_a, n_x) of the task's gain matrix Θ_t (n_x counts the bias feature if the policy has one)."""
+        return task.action_dim, task.observation_dim + int(self.policy.use_bias)
+
+    def _record(self, key: str, value: float) -> None:
+        # The knowledge-base diagnostics are logged from within learn(); adapt() runs the same code quietly, also
+        # on a model that never learned (and so has no logger).
+        if not self._quiet_rounds and getattr(self, "_logger", None) is not None:
+            self.logger.record(key, value)
+
+    # ------------------------------------------------------------------ learn
+    def _init_callback(self, callback: MaybeCallback, progress_bar: bool = False) -> BaseCallback:
+        # The knowledge-base update and the re-encoding are callbacks (schedulable, replaceable); add the default
+        # ones unless the user passed their own, and put them first so user callbacks see the updated knowledge.
+        user: list[BaseCallback] = []
+        if callback is not None:
+            items = callback if isinstance(callback, list) else [callback]
+            user = [item if isinstance(item, BaseCallback) else ConvertCallback(item) for item in items]
+
+        def flatten(callbacks: Iterable[BaseCallback]) -> list[BaseCallback]:
+            out: list[BaseCallback] = []
+            for item in callbacks:
+                out.extend(flatten(item.callbacks) if isinstance(item, CallbackList) else [item])
+            return out
+
+        present = flatten(user)
+        defaults: list[BaseCallback] = []
+        if not any(isinstance(item, BasisUpdateCallback) for item in present):
+            defaults.append(BasisUpdateCallback(every=self.update_every))
+        if not any(isinstance(item, ReencodeCallback) for item in present):
+            defaults.append(ReencodeCallback(every=self.reencode_every))
+        callbacks = defaults + user
+        if progress_bar:
+            callbacks.append(RoundProgressBarCallback())
+        combined = CallbackList(callbacks)
+        combined.init_callback(self)
+        return combined
+
+    def learn(
+        self: SelfLifelongAlgorithm,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 1,
+        tb_log_name: str | None = None,
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfLifelongAlgorithm:
+        """
+        Run lifelong rounds until ``total_timesteps`` environment steps have been taken. A round is
+        ``n_trajectories`` × horizon steps, counted as SB3 counts an on-policy algorithm with ``n_envs =
+        n_trajectories``: callbacks' ``on_step`` is called once per step of the N trajectories (so SB3's
+        ``EvalCallback(eval_freq=...)`` and ``CheckpointCallback(save_freq=...)`` count as with N envs), and the
+        knowledge-base callbacks act at the end of each round. A budget that is not a whole number of rounds is
+        rounded up (with a warning).
+
+        :param total_timesteps: The total number of environment steps to learn from.
+        :param callback: Callback(s) called every round (after the knowledge-base callbacks).
+        :param log_interval: Rounds between two logger dumps.
+        :param tb_log_name: The name of the run for TensorBoard logging (default: the class name).
+        :param reset_num_timesteps: Whether to reset the current timestep number (used in logging).
+        :param progress_bar: Display a progress bar using tqdm and rich.
+        :return: The trained model.
+        """
+        if self.task_stream is None:
+            raise RuntimeError("This model has no task stream: pass one with set_env() (or at load) before learn().")
+        total_timesteps, callback = self._setup_learn(
+            total_timesteps, callback, reset_num_timesteps, tb_log_name or type(self).__name__, progress_bar
+        )
+        self._warn_partial_round(total_timesteps)
+        callback.on_training_start(locals(), globals())
+        while self.num_timesteps < total_timesteps:
+            self._update_current_progress_remaining(self.num_timesteps, total_timesteps)
+            callback.on_rollout_start()
+            task = self.task_stream.next_task()
+            self._take_successes(task)  # episodes run between rounds (evaluations) are not the round's
+            before = self._round_snapshot()
+            try:
+                self._last_round = self.collect_round(task)
+                self._n_updates += 1
+                keep_going = self._step_callbacks(callback, task)
+                callback.on_rollout_end()
+            except BaseException:
+                # A round completes or leaves no trace (the stream has handed the task out all the same).
+                self._restore_round(before)
+                raise
+            self._record_round(self._last_round)
+            if log_interval is not None and self._n_updates % log_interval == 0:
+                if self.ep_success_buffer:  # as SB3's on-policy algorithms log it
+                    self.logger.record("rollout/success_rate", safe_mean(list(self.ep_success_buffer)))
+                self.dump_logs()
+            if not keep_going:
+                break
+        callback.on_training_end()
+        return self
+
+    #: What a round changes besides the knowledge (put back by :meth:`_restore_round` when a round fails).
+    _ROUND_STATE = ("_task_info", "_pending_basis_groups", "_pending_reencode", "ep_info_buffer", "ep_success_buffer",
+                    "num_timesteps", "_n_updates", "_last_round", "_last_sample")
+
+    def _round_snapshot(self) -> dict[str, Any]:
+        state = {name: copy.deepcopy(getattr(self, name)) for name in self._ROUND_STATE if name != "_last_sample"}
+        state["_last_sample"] = self._last_sample
+        state["rng"] = copy.deepcopy(self._rng.bit_generator.state)
+        state["knowledge"] = self.knowledge.snapshot()
+        return state
+
+    def _restore_round(self, state: dict[str, Any]) -> None:
+        for name in self._ROUND_STATE:
+            setattr(self, name, state[name])
+        self._rng.bit_generator.state = state["rng"]
+        self.knowledge.restore(state["knowledge"])
+
+    def _step_callbacks(self, callback: BaseCallback, task: Task) -> bool:
+        """
+        The round's N trajectories as N environments stepping in lockstep, as an SB3 on-policy algorithm with
+        ``n_envs = N`` steps its VecEnv: each step adds the trajectories still running to ``num_timesteps`` and calls
+        ``on_step`` once, with SB3's locals (``new_obs``, ``rewards``, ``dones``, ``infos``: the task's own
+        observations and rewards; ``dones`` and an ``infos[i]["episode"]`` record at each trajectory's end, with the
+        episode's final ``is_success`` where the env gave one, which also goes to ``ep_success_buffer``).
+        The round's data are already recorded; the L/Ψ update and the re-encoding follow at ``on_rollout_end``.
+        :return: Whether every ``on_step`` asked to go on (a ``False`` ends the round's steps and ``learn``).
+        """
+        trajectories = self._last_sample.trajectories
+        valid = trajectories.valid
+        lengths = valid.sum(axis=1)
+        successes = self._take_successes(task)
+        if len(successes) != len(lengths):  # a sampler that records none (the batched domains give none)
+            successes = [None] * len(lengths)
+        n_obs = task.observation_dim
+        elapsed = round(time.time() - self.start_time / 1e9, 6)
+        for step in range(valid.shape[1]):
+            running = valid[:, step]
+            if not running.any():
+                break
+            self.num_timesteps += int(running.sum())
+            # In the dtype of the env's observations, as a VecEnv would give them (the samplers work in float64).
+            new_obs = trajectories.observations[:, step, :n_obs].astype(self.observation_space.dtype, copy=False)
+            rewards = np.where(running, trajectories.rewards[:, step], 0.0)
+            dones = running & (lengths == step + 1)
+            infos: list[dict[str, Any]] = [{} for _ in range(len(dones))]
+            for i in np.flatnonzero(dones):
+                infos[i] = {"episode": {"r": float(trajectories.returns[i]), "l": int(lengths[i]), "t": elapsed},
+                            "task": task.name, "TimeLimit.truncated": bool(lengths[i] == valid.shape[1])}
+                if successes[i] is not None:
+                    infos[i]["is_success"] = successes[i]
+                    self.ep_success_buffer.append(successes[i])
+            callback.update_locals({"new_obs": new_obs, "rewards": rewards, "dones": dones, "infos": infos,
+                                    "n_steps": step, "task": task, "env": self.env})
+            if not callback.on_step():
+                return False
+        return True
+
+    def _take_successes(self, task: Task) -> list[Any]:
+        """The final ``info["is_success"]`` of the episodes the task's sampler ran since the last call, in order."""
+        take = getattr(self.sampler(task), "take_successes", None)
+        return [] if take is None else list(take())
+
+    def _warn_partial_round(self, total_timesteps: int) -> None:
+        assert self.task_stream is not None
+        round_steps = self.n_trajectories * self.sampler(self.task_stream.tasks[0]).horizon
+        remaining = total_timesteps - self.num_timesteps
+        if remaining > 0 and remaining % round_steps:
+            rounds = -(-remaining // round_steps)
+            warnings.warn(
+                f"learn() runs whole rounds of n_trajectories x horizon = {round_steps} steps: "
+                f"{remaining} steps make {rounds} round(s), {rounds * round_steps} steps.", stacklevel=3
+            )
+
+    def _record_round(self, info: dict[str, Any]) -> None:
+        """
+        Log what a completed round did: ``rollout/round_return``, ``rollout/return/<task>`` and
+        ``rollout/group_return/<group>`` (the round's mean return, on its task's own scale), the tasks and groups seen,
+        and the base learner's step. The round's trajectories in ``ep_info_buffer`` are tagged with their task, group
+        and normalised return for :meth:`dump_logs` (:meth:`_tag_round_episodes`).
+
+        :param info: The round's record (:meth:`collect_round`).
+        """
+        self.logger.record("rollout/round_return", info["mean_return"])
+        self.logger.record(f"rollout/return/{info['task']}", info["mean_return"], exclude="stdout")
+        self.logger.record(f"rollout/group_return/{info['group']}", info["mean_return"], exclude="stdout")
+        self.logger.record("rollout/n_tasks_seen", len(self._task_info))
+        self.logger.record("rollout/n_groups_seen", len(self.knowledge.groups))
+        self.logger.record("train/gradient_norm", info["gradient_norm"])
+        self.logger.record("train/sigma", self.policy.current_sigma)
+        self.logger.record("train/learning_rate", self.base_learner.learning_rate)
+        self._tag_round_episodes(info)
+
+    def _tag_round_episodes(self, info: dict[str, Any]) -> None:
+        """
+        Add ``task``, ``group`` and ``normalized`` ((R − R0)/|R0|,
+        :func:`~sb3_xdomain.cdpgella.callbacks.normalized_return`) to the round's entries of ``ep_info_buffer``, so
+        that :meth:`dump_logs` can average them over SB3's window of episodes, as it averages ``r`` into
+        ``ep_rew_mean``. R0 is measured once per task with a generator of its own: the training generator and
+        everything learned are untouched.
+        """
+        if not self.ep_info_buffer or self._last_sample is None:
+            return
+        zero = self._zero_policy_return(info["task"])
+        # record_round appended one entry per trajectory of the round: they are the buffer's last ones.
+        count = min(len(self._last_sample.trajectories.returns), len(self.ep_info_buffer))
+        for entry in list(self.ep_info_buffer)[-count:]:
+            entry.update(task=info["task"], group=info["group"], normalized=normalized_return(entry["r"], zero))
+
+    def _zero_policy_return(self, task: str) -> float | None:
+        """
+        A task's zero-policy return R0 (:func:`~sb3_xdomain.cdpgella.callbacks.zero_policy_return`), measured on first
+        use and kept in ``_zero_policy_returns`` (a dict of floats, saved with the model: a task's name stands for its
+        physics, which ``set_env`` and ``load`` check).
+        """
+        if getattr(self, "_zero_policy_returns", None) is None:
+            self._zero_policy_returns: dict[str, float | None] = {}
+        if task not in self._zero_policy_returns:
+            self._zero_policy_returns[task] = zero_policy_return(self, task)
+        return self._zero_policy_returns[task]
+
+    def dump_logs(self) -> None:
+        """
+        Write the logger's record for this round. Over SB3's window of the last ``stats_window_size`` trajectories
+        (``ep_info_buffer``; with the paper's 100 trajectories per round, the latest round):
+
+        - ``rollout/ep_rew_mean`` and ``rollout/ep_len_mean``, as every SB3 algorithm logs them. The returns are on
+          their tasks' own scales, which differ by 100× between domains: across a stream of several domains this
+          mean jumps with the domain of the latest rounds and says little about progress.
+        - ``rollout/normalized_return``: the mean of each trajectory's (R − R0)/|R0|, R0 the zero-policy return of
+          its task (0: the zero policy; higher is better; for costs, 1 is a return of 0): comparable across domains.
+        - ``rollout/group_ep_rew_mean/<group>`` and ``rollout/group_normalized_return/<group>``: the same means over
+          the window's trajectories of each domain (TensorBoard and csv only).
+        """
+        time_elapsed = max((time.time_ns() - self.start_time) / 1e9, 1e-9)
+        fps = int((self.num_timesteps - self._num_timesteps_at_start) / time_elapsed)
+        if self.ep_info_buffer:
+            self.logger.record("rollout/ep_rew_mean", safe_mean([info["r"] for info in self.ep_info_buffer]))
+            self.logger.record("rollout/ep_len_mean", safe_mean([info["l"] for info in self.ep_info_buffer]))
+            self._record_window_by_group()
+        self.logger.record("time/rounds", self._n_updates)
+        self.logger.record("time/fps", fps)
+        self.logger.record("time/time_elapsed", int(time_elapsed), exclude="tensorboard")
+        self.logger.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
+        self.logger.dump(step=self.num_timesteps)
+
+    def _record_window_by_group(self) -> None:
+        """``rollout/normalized_return`` and the per-domain means of the episode window (see :meth:`dump_logs`)."""
+        normalized = [info["normalized"] for info in self.ep_info_buffer if info.get("normalized") is not None]
+        if normalized:
+            self.logger.record("rollout/normalized_return", float(np.mean(normalized)))
+        groups: dict[str, list[dict[str, Any]]] = {}
+        for info in self.ep_info_buffer:
+            if "group" in info:
+                groups.setdefault(info["group"], []).append(info)
+        for group, infos in groups.items():
+            self.logger.record(f"rollout/group_ep_rew_mean/{group}", safe_mean([info["r"] for info in infos]),
+                               exclude="stdout")
+            values = [info["normalized"] for info in infos if info["normalized"] is not None]
+            if values:
+                self.logger.record(f"rollout/group_normalized_return/{group}", float(np.mean(values)),
+                                   exclude="stdout")
+
+    # ------------------------------------------------------------------ evaluation
+    def evaluate_tasks(
+        self,
+        tasks: Iterable[int | str] | None = None,
+        n_trajectories: int = 20,
+        deterministic: bool = True,
+        rng: np.random.Generator | None = None,
+    ) -> dict[str, float]:
+        """
+        Mean return of the transferred policy θ_t on each task (default: every task learned so far).
+
+        :param tasks: Task indices or names.
+        :param n_trajectories: Trajectories per task.
+        :param deterministic: Roll out the mean action (σ = 0) rather than the exploration policy.
+        :param rng: Generator for start states and noise (default: a fresh one seeded 0; never the training one).
+        :return: Task name → mean return.
+        """
+        if self.task_stream is None:
+            raise RuntimeError("Evaluating needs the task stream: pass one with set_env().")
+        rng = rng if rng is not None else np.random.default_rng(0)
+        names = list(self._task_info) if tasks is None else [self._task_name(task) for task in tasks]
+        sigma = 0.0 if deterministic else self.policy.current_sigma
+        returns = {}
+        for name in names:
+            task = self.task_stream.task(name)
+            batch = self.sampler(task).sample(self.knowledge.theta(name), sigma, n_trajectories, rng)
+            returns[name] = float(np.mean(batch.returns))
+        return returns
+
+    def predict(  # type: ignore[override]
+        self,
+        observation: np.ndarray | dict[str, np.ndarray],
+        state: tuple[np.ndarray, ...] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+        task: int | str | None = None,
+    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        """
+        The action of the transferred policy θ_t for an observation, in the action space's dtype: a task's own
+        observation with ``task`` (its index in the stream or its name), else an observation of the model's
+        observation space: the single env's own, or the stream's padded one, whose last entry names the task (as
+        SB3's evaluation helpers and rl-zoo3 pass it). See :meth:`LinearGaussianPolicy.predict
+        <sb3_xdomain.cdpgella.policies.LinearGaussianPolicy.predict>` for the details and the errors.
+        """
+        if isinstance(observation, tuple) and len(observation) == 2 and isinstance(observation[1], dict):
+            raise ValueError(
+                "You have passed a tuple to the predict() function instead of a Numpy array or a Dict. You are "
+                "probably mixing Gym API with SB3 VecEnv API: `obs, info = env.reset()` (Gym) vs `obs = "
+                "vec_env.reset()` (SB3 VecEnv). See https://github.com/DLR-RM/stable-baselines3/issues/1694 and "
+                "https://stable-baselines3.readthedocs.io/en/master/guide/vec_envs.html#vecenv-api-vs-gym-api"
+            )
+        return self.policy.predict(observation, state, episode_start, deterministic, task=task)
+
+    # ------------------------------------------------------------------ environments and persistence
+    def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
+        """
+        Hand the model another task stream, or a single env (bare or in a one-env DummyVecEnv; see
+        :mod:`sb3_xdomain.cdpgella.environments`). Unlike other SB3 algorithms, the new stream may hold other tasks
+        and domains, in any order (its padded spaces may differ): knowledge is kept per task name, a task index is
+        read in the new stream, and a learned task must come with the same environment (id, arguments, spaces) and
+        group.
+
+        :raises ValueError: If a task of the stream has a learned task's name but not its environment or group, or
+            for an env the model cannot learn from (several envs, VecNormalize, ...).
+        """
+        stream, own = resolve_task_stream(env, self.seed, type(self).__name__)
+        if stream is None:
+            raise TypeError("set_env needs a MultiDomainTaskStream, a single-task env, or a one-env DummyVecEnv.")
+        for task in stream.tasks:
+            if self.knowledge.has_task(task.name):
+                self.knowledge.check_task(task.name, task.group, self.policy_shape(task))
+        bind_to_stream(self._task_info, stream)  # checks every fingerprint before it records a position
+        wrapped = self._wrap_env(env, self.verbose)
+        if (wrapped.observation_space != self.observation_space or wrapped.action_space != self.action_space
+                or own != self._own_task_spaces):
+            self.observation_space, self.action_space = wrapped.observation_space, wrapped.action_space
+            self._own_task_spaces = own
+            self.policy = self._make_policy()
+        super().set_env(wrapped, force_reset=force_reset)
+        self.task_stream = stream
+        self._samplers = {}
+
+    def save(
+        self,
+        path: str | pathlib.Path | io.BufferedIOBase,
+        exclude: Iterable[str] | None = None,
+        include: Iterable[str] | None = None,
+    ) -> None:
+        """
+        Save everything (L, every Ψ_g, s_t, α_t, Γ_t, the statistics, the stream's position, the random state) as
+        data: the file holds no pickled object (:mod:`sb3_xdomain.cdpgella.persistence`). It is written beside its
+        destination and moved into place only once complete, so a save that fails half-way leaves a previous
+        file whole.
+
+        :raises SerializationError: For a setting that cannot be saved as data (e.g. ``sigma`` given as a lambda:
+            use a float or an SB3 schedule); nothing is written.
+        """
+        self._stream_state = None if self.task_stream is None else self.task_stream.get_state()
+        save_model(self, path, exclude, include)
+
+    @classmethod
+    def load(  # type: ignore[override]
+        cls: type[SelfLifelongAlgorithm],
+        path: str | pathlib.Path | io.BufferedIOBase,
+        env: GymEnv | None = None,
+        device: th.device | str = "auto",
+        custom_objects: dict[str, Any] | None = None,
+        print_system_info: bool = False,
+        force_reset: bool = True,
+        allow_pickle_code_execution: bool = False,
+        **kwargs: Any,
+    ) -> SelfLifelongAlgorithm:
+        """
+        Load a model saved by :meth:`save`. Given the same stream (its tasks in any order), the model continues
+        where it stopped (the stream's position and every random state are restored).
+
+        Safe by default: nothing in the file is unpickled or run, and the model is checked like a new one.
+
+        :param allow_pickle_code_execution: Also accept a file whose data holds pickled Python objects (a model of
+            release 0.1): **unpickling runs code from the file**, so pass it only for a file you trust. Save the
+            loaded model again to convert it.
+        :raises FileNotFoundError: If the file is missing.
+        :raises ValueError: If the file is truncated or corrupt, not a model of this package, holds pickled objects
+            (without ``allow_pickle_code_execution``), or fails the checks (each error says which).
+        """
+        return load_model(cls, path, env=env, device=device, custom_objects=custom_objects, force_reset=force_reset,
+                          allow_pickle_code_execution=allow_pickle_code_execution, **kwargs)

@@ -1,0 +1,174 @@
+"""The algorithm's record of the tasks it has learned, and how a task named at ``predict`` is found.
+
+A learned task is known by its name; what the knowledge holds of it (its group, the shape of its policy, α_t, s_t)
+is in :class:`~sb3_xdomain.knowledge.LifelongKnowledge`. The record here keeps what the knowledge does not: its
+fingerprint (environment id, arguments and spaces), its action bounds and, for a learner that learns it, its σ.
+A task index is always read in the *current* stream (the stream's task at that position, then its name), so a
+model handed the same tasks in another order acts on each with its own policy.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from typing import Any
+
+import numpy as np
+
+from sb3_xdomain.cdpgella.policies import TaskPolicy, UnknownTaskError
+from sb3_xdomain.common.task_stream import MultiDomainTaskStream, Task
+
+#: What a record holds (a plain dict, so that it is saved as JSON).
+RECORD_KEYS = ("index", "fingerprint", "action_low", "action_high", "action_dtype", "sigma")
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {str(key): _jsonable(item) for key, item in sorted(value.items(), key=lambda kv: str(kv[0]))}
+    if isinstance(value, list | tuple):
+        return [_jsonable(item) for item in value]
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, bool | int | float | str) or value is None:
+        return value
+    return repr(value)
+
+
+def task_fingerprint(task: Task) -> str:
+    """
+    A digest of what makes a task the task it is: its environment's id and keyword arguments (its physics, for the
+    package's domains) or its class, and its observation and action spaces.
+    """
+    env = task.env
+    spec = getattr(env, "spec", None)
+    identity = {
+        "id": spec.id if spec is not None else type(env.unwrapped).__qualname__,
+        "kwargs": _jsonable(dict(spec.kwargs)) if spec is not None else {},
+        "observation_space": repr(task.observation_space),
+        "action_space": repr(task.action_space),
+    }
+    return hashlib.sha256(json.dumps(identity, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def new_record(task: Task) -> dict[str, Any]:
+    """The record of a task met for the first time."""
+    return {
+        "index": task.index,
+        "fingerprint": task_fingerprint(task),
+        "action_low": [float(v) for v in np.asarray(task.action_space.low, dtype=np.float64)],
+        "action_high": [float(v) for v in np.asarray(task.action_space.high, dtype=np.float64)],
+        "action_dtype": np.dtype(task.action_space.dtype).str,
+    }
+
+
+def check_same_task(records: dict[str, dict[str, Any]], task: Task) -> None:
+    """
+    Raise a ``ValueError`` if a learned task of this name had other physics or spaces (another fingerprint): its
+    knowledge would act on a different system. Records of release 0.1 have no fingerprint and are not checked.
+    """
+    record = records.get(task.name)
+    known = None if record is None else record.get("fingerprint")
+    if known is not None and known != task_fingerprint(task):
+        raise ValueError(
+            f"Task {task.name!r} of the stream is not the task of that name the model learned: its environment "
+            "(id, arguments or spaces) differs. Give a changed task a new name in the stream."
+        )
+
+
+def bind_to_stream(records: dict[str, dict[str, Any]], stream: MultiDomainTaskStream) -> None:
+    """Check every learned task the stream holds and record its position in it (a task not in it keeps its own)."""
+    for task in stream.tasks:
+        if task.name in records:
+            check_same_task(records, task)
+    for task in stream.tasks:
+        if task.name in records:
+            records[task.name]["index"] = task.index
+
+
+def resolve_name(records: dict[str, dict[str, Any]], key: int | str, stream: MultiDomainTaskStream | None) -> str:
+    """
+    The name of the learned task ``key`` names: a name, or an index into the current stream (into the positions
+    recorded at the last training, without a stream).
+
+    :raises UnknownTaskError: For a task that has not been learned (saying whether the stream holds it).
+    :raises TypeError: For a key that is neither an int nor a str.
+    """
+    if isinstance(key, bool) or not isinstance(key, int | np.integer | str):
+        raise TypeError(f"task must be a task index (int) or name (str), not {type(key).__name__}: {key!r}.")
+    name: str | None = key if isinstance(key, str) else None
+    in_stream = False
+    if stream is not None:
+        try:
+            name, in_stream = stream.task(key).name, True
+        except KeyError:
+            name = name if isinstance(key, str) else None
+    elif not isinstance(key, str):
+        name = next((n for n, record in records.items() if record["index"] == int(key)), None)
+    if name is not None and name in records:
+        return name
+    known = ", ".join(f"{record['index']}: {n}" for n, record in list(records.items())[:20])
+    if in_stream:
+        raise UnknownTaskError(
+            f"Task {key!r} ({name}) is in the stream but has not been learned yet (learned: {known or 'none'}). "
+            "Call learn() until the stream has handed it out, or ask about a learned task."
+        )
+    raise UnknownTaskError(
+        f"Unknown task {key!r}: this model has learned {len(records)} tasks ({known or 'none'}). Pass one of "
+        "their indices or names."
+    )
+
+
+def learned_policy(model: Any, name: str) -> TaskPolicy:
+    """What a learned task acts with: its θ_t, its action bounds and dtype (float64 for records of release 0.1)."""
+    record, (_, n_features) = model._task_info[name], model.knowledge.task_shapes[name]
+    return TaskPolicy(
+        name=name,
+        index=int(record["index"]),
+        weights=model.knowledge.theta(name),
+        observation_dim=n_features - int(model.policy.use_bias),
+        action_low=np.asarray(record["action_low"], dtype=np.float64),
+        action_high=np.asarray(record["action_high"], dtype=np.float64),
+        action_dtype=np.dtype(record.get("action_dtype", "<f8")),
+    )
+
+
+def learned_policies(model: Any) -> list[TaskPolicy]:
+    """The policies of every learned task, in the order they were first met (the policy's state dict)."""
+    return [learned_policy(model, name) for name in model._task_info if model.knowledge.has_task(name)]
+
+
+def starting_policy(model: Any, key: int | str) -> TaskPolicy | None:
+    """
+    What a task not learned yet acts with on the padded view (SB3's evaluate_policy, EvalCallback and rl-zoo3's
+    enjoy play every task of the stream): the policy it would start from, θ = 0 or its group's prior. Without a
+    stream (rl-zoo3's enjoy loads the model without its env) the task's own spaces are unknown: the zero policy
+    on the padded view. ``None`` for a learned task.
+    """
+    if model.task_stream is not None:
+        try:
+            task = model.task_stream.task(key)
+        except KeyError:
+            return None
+        if task.name in model._task_info:
+            return None
+        return TaskPolicy(name=task.name, index=task.index, weights=model.start_weights(task),
+                          observation_dim=task.observation_dim,
+                          action_low=np.asarray(task.action_space.low, dtype=np.float64),
+                          action_high=np.asarray(task.action_space.high, dtype=np.float64),
+                          action_dtype=np.dtype(task.action_space.dtype))
+    if isinstance(key, str) and key in model._task_info:
+        return None
+    if not isinstance(key, str) and any(r["index"] == int(key) for r in model._task_info.values()):
+        return None
+    # The model's spaces: a single task's own, or the padded view (the state, then the task index).
+    own = bool(getattr(model, "_own_task_spaces", False))
+    n_actions = model.action_space.shape[0]  # type: ignore[index]
+    n_features = model.observation_space.shape[0] - (0 if own else 1)  # type: ignore[index]
+    return TaskPolicy(name=str(key), index=int(key) if not isinstance(key, str) else -1,
+                      weights=np.zeros((n_actions, n_features + int(model.policy.use_bias))),
+                      observation_dim=n_features,
+                      action_low=np.asarray(model.action_space.low, dtype=np.float64),  # type: ignore[union-attr]
+                      action_high=np.asarray(model.action_space.high, dtype=np.float64),  # type: ignore[union-attr]
+                      action_dtype=np.dtype(model.action_space.dtype))

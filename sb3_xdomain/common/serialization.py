@@ -1,0 +1,400 @@
+"""
+Pickle-free model files (issue 11): SB3 cloudpickles what ``json.dumps`` rejects, and unpickling runs code from the
+file. Here ``data`` is tagged JSON (a JSON object whose reserved key :data:`TAG` names its kind), and reading unpickles
+nothing unless the caller opts in.
+"""
+
+from __future__ import annotations
+
+import base64
+import contextlib
+import errno
+import io
+import json
+import math
+import os
+import pathlib
+import pickle
+import platform
+import re
+import tempfile
+import time
+import zipfile
+import zlib
+from collections import deque
+from collections.abc import Mapping
+from typing import IO, Any
+
+import numpy as np
+import stable_baselines3 as sb3
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.save_util import json_to_data
+from stable_baselines3.common.utils import ConstantSchedule, FloatSchedule, LinearSchedule, get_device, get_system_info
+
+TAG = "__sb3_xdomain__"  # the reserved key of a tagged value
+PICKLE_KEY = ":serialized:"  # the key of a value that SB3 cloudpickled
+_ARRAY_KINDS = frozenset("biufcmMSU")  # fixed-size dtypes: their bytes are the value (object ones would need pickle)
+_BIT_GENERATORS = frozenset({"PCG64", "PCG64DXSM", "MT19937", "Philox", "SFC64"})
+# The SB3 schedules, stored as a named spec: their kind and constructor arguments (kept as attributes of the same name).
+_SCHEDULES = {FloatSchedule: ("float", ("value_schedule",)), ConstantSchedule: ("constant", ("val",)),
+              LinearSchedule: ("linear", ("start", "end", "end_fraction"))}
+_SCHEDULE_KINDS = {kind: (cls, fields) for cls, (kind, fields) in _SCHEDULES.items()}
+STALE_AFTER_S = 3600.0  # age (s) after which a temporary is abandoned even if its writer lives (big saves are slow)
+# A writer's pid says whether it lives only in its own host and pid namespace (the folder may be shared): tag both.
+_PID_NAMESPACE = os.stat("/proc/self/ns/pid").st_ino if os.path.exists("/proc/self/ns/pid") else 0
+_HOST_TAG = f"{zlib.crc32(f'{platform.node()}|{_PID_NAMESPACE}'.encode()):08x}"
+Classes = Mapping[str, type] | None
+PathOrFile = str | os.PathLike | IO[bytes]
+
+
+class SerializationError(ValueError):
+    """A value cannot be encoded without pickle, or an encoded value is malformed."""
+
+
+class UnsafeModelFileError(ValueError):
+    """A model file holds pickled Python objects, which would run code when loaded."""
+
+
+class CorruptModelFileError(ValueError):
+    """A model file is truncated or corrupt (not a zip, a cut zip, no ``data`` entry, unreadable JSON)."""
+
+    def __init__(self, label: str, detail: str | None = None) -> None:
+        # A lone argument is the whole message (as when the exception is unpickled, e.g. by multiprocessing).
+        super().__init__(label if detail is None else f"{label!r} is truncated or corrupt ({detail}), so it cannot be "
+                         "read as a saved model: save the model again, or copy the file again (an interrupted save, "
+                         "copy or download cuts it).")
+
+
+def _encode_array(array: np.ndarray, name: str, tag: str = "ndarray") -> dict[str, Any]:
+    if array.dtype.kind not in _ARRAY_KINDS:
+        raise SerializationError(f"{name} is an array of dtype {array.dtype}, which cannot be saved without pickle.")
+    data = base64.b64encode(np.ascontiguousarray(array).tobytes()).decode("ascii")  # exact (nan payloads, -0.0)
+    return {TAG: tag, "dtype": array.dtype.str, "shape": list(array.shape), "data": data}
+
+
+def encode_value(value: Any, name: str = "value", classes: Classes = None) -> Any:
+    """
+    Encode ``value`` as strict JSON data without pickle. Kinds (types matched exactly): None, bool, int, float, str,
+    list, tuple, dict with str keys, deque, numpy arrays and scalars of fixed-size dtypes, ``np.random.Generator``,
+    ``gymnasium.spaces.Box``, SB3's Float/Constant/LinearSchedule, and the classes of ``classes``.
+
+    :param value: The value to encode.
+    :param name: How error messages name it (e.g. ``"data['sigma']"``).
+    :param classes: Classes that may be stored, by alias (e.g. the algorithm's ``policy_aliases``).
+    :return: The encoded value.
+    :raises SerializationError: If (part of) it is of another kind; the message says where.
+    """
+    kind = type(value)
+    if value is None or kind in (bool, int, str):
+        return value
+    if kind is float:
+        return value if math.isfinite(value) else {TAG: "float", "hex": value.hex()}
+    if kind is np.ndarray or isinstance(value, np.generic):
+        return _encode_array(np.asarray(value), name, "ndarray" if kind is np.ndarray else "npscalar")
+    if kind in (list, tuple, deque):
+        items = [encode_value(item, f"{name}[{i}]", classes) for i, item in enumerate(value)]
+        extra = {"maxlen": value.maxlen} if kind is deque else {}
+        return items if kind is list else {TAG: kind.__name__, "items": items, **extra}
+    # A dict holding TAG or ":serialized:" is refused: the reader would take it for a tagged value or a pickle.
+    if kind is dict and all(type(key) is str for key in value) and TAG not in value and PICKLE_KEY not in value:
+        return {key: encode_value(item, f"{name}[{key!r}]", classes) for key, item in value.items()}
+    if kind is np.random.Generator:
+        return {TAG: "generator", "state": encode_value(value.bit_generator.state, f"{name}.bit_generator", classes)}
+    if kind is spaces.Box:
+        return {TAG: "box", "dtype": value.dtype.str, "shape": list(value.shape),
+                "low": _encode_array(value.low, f"{name}.low"), "high": _encode_array(value.high, f"{name}.high")}
+    if kind in _SCHEDULES:
+        schedule, fields = _SCHEDULES[kind]
+        return {TAG: "schedule", "kind": schedule,
+                **{field: encode_value(getattr(value, field), f"{name}.{field}", classes) for field in fields}}
+    # A class is stored by an alias that the reader maps back itself: importing a name from a file could run code.
+    alias = next((alias for alias, known in (classes or {}).items() if known is value), None)
+    if alias is not None:
+        return {TAG: "class", "name": alias}
+    if isinstance(value, type):
+        problem = f"the class {value.__module__}.{value.__qualname__}, which is not among {sorted(classes or {})}"
+    elif callable(value):
+        problem = (f"the callable {value!r}: pass a float or an SB3 schedule (stable_baselines3.common.utils."
+                   "ConstantSchedule, LinearSchedule or FloatSchedule of these) instead")
+    elif kind is dict:
+        problem = f"a dict whose keys are not all str or hold {TAG!r} or {PICKLE_KEY!r} ({list(value)!r})"
+    else:
+        problem = f"a {kind.__module__}.{kind.__qualname__} (encode_value lists the kinds that can be)"
+    raise SerializationError(f"{name} cannot be saved without pickle: it is {problem}.")
+
+
+def _decode_array(encoded: dict[str, Any], name: str) -> np.ndarray:
+    # From JSON, np.dtype() builds plain or structured dtypes only (the latter of kind "V", refused below).
+    dtype, shape = np.dtype(encoded["dtype"]), encoded["shape"]
+    if dtype.kind not in _ARRAY_KINDS or not all(type(n) is int and n >= 0 for n in shape):
+        raise SerializationError(f"{name} has an unsupported dtype or shape ({encoded['dtype']!r}, {shape!r}).")
+    raw, count = base64.b64decode(encoded["data"], validate=True), math.prod(shape)
+    if len(raw) != count * dtype.itemsize:
+        raise SerializationError(f"{name} holds {len(raw)} bytes, not the {count * dtype.itemsize} of {shape}.")
+    return np.frombuffer(raw, dtype=dtype, count=count).reshape(shape).copy()  # a copy is writable, the view not
+
+
+def _decode_tagged(encoded: dict[str, Any], tag: str, name: str, classes: Classes) -> Any:
+    if tag == "float":
+        return float.fromhex(encoded["hex"])
+    if tag in ("ndarray", "npscalar"):
+        array = _decode_array(encoded, name)
+        return array if tag == "ndarray" else array[()]
+    if tag in ("tuple", "deque"):
+        items = [decode_value(item, f"{name}[{i}]", classes) for i, item in enumerate(encoded["items"])]
+        return tuple(items) if tag == "tuple" else deque(items, maxlen=encoded["maxlen"])
+    if tag == "box":
+        low, high = _decode_array(encoded["low"], f"{name}.low"), _decode_array(encoded["high"], f"{name}.high")
+        return spaces.Box(low=low, high=high, shape=tuple(encoded["shape"]), dtype=np.dtype(encoded["dtype"]))
+    if tag == "generator":
+        state = decode_value(encoded["state"], f"{name}.state", classes)
+        if state.get("bit_generator") not in _BIT_GENERATORS:
+            raise SerializationError(f"{name} names an unsupported bit generator: {state.get('bit_generator')!r}.")
+        bit_generator = getattr(np.random, state["bit_generator"])()
+        bit_generator.state = state
+        return np.random.Generator(bit_generator)
+    if tag == "schedule":
+        schedule, fields = _SCHEDULE_KINDS[encoded["kind"]]
+        args = [decode_value(encoded[field], f"{name}.{field}", classes) for field in fields]
+        if not all(isinstance(arg, (int, float, np.number, *_SCHEDULES)) and type(arg) is not bool for arg in args):
+            raise SerializationError(f"{name} is a {encoded['kind']!r} schedule with bad arguments {args!r}.")
+        return schedule(*args)
+    if tag == "class":
+        if encoded["name"] not in (classes or {}):
+            raise SerializationError(f"{name} names the class {encoded['name']!r}, not among {sorted(classes or {})}.")
+        return classes[encoded["name"]]  # type: ignore[index]
+    raise SerializationError(f"{name} is tagged with the unknown kind {tag!r}.")
+
+
+def decode_value(encoded: Any, name: str = "value", classes: Classes = None) -> Any:
+    """
+    Decode what :func:`encode_value` produced. Never unpickles or imports anything (a ``":serialized:"`` dict comes
+    back as the plain dict it is: :func:`read_model_zip` refuses those first).
+
+    :param encoded: The JSON data.
+    :param name: How error messages name the value.
+    :param classes: The classes that a stored class may name, by alias.
+    :return: The decoded value.
+    :raises SerializationError: If a tagged value is malformed or of an unknown kind.
+    """
+    if encoded is None or type(encoded) in (bool, int, float, str):
+        return encoded
+    if type(encoded) is list:
+        return [decode_value(item, f"{name}[{i}]", classes) for i, item in enumerate(encoded)]
+    if type(encoded) is not dict:
+        raise SerializationError(f"{name} is a {type(encoded).__name__}, which JSON does not produce.")
+    if TAG not in encoded:
+        return {key: decode_value(item, f"{name}[{key!r}]", classes) for key, item in encoded.items()}
+    try:
+        return _decode_tagged(encoded, encoded[TAG], name, classes)
+    except SerializationError:
+        raise
+    except (KeyError, TypeError, ValueError, AttributeError) as error:
+        raise SerializationError(f"{name} is a malformed {encoded[TAG]!r} value: {error!r}.") from error
+
+
+def _pickled_paths(value: Any, name: str) -> list[str]:
+    # Where parsed JSON holds a ":serialized:" (pickled) dict, at any depth (e.g. ["data['_rng']"]).
+    if isinstance(value, list):
+        return [found for i, item in enumerate(value) for found in _pickled_paths(item, f"{name}[{i}]")]
+    if not isinstance(value, dict):
+        return []
+    return [name] * (PICKLE_KEY in value) + [found for key, item in value.items()
+                                             for found in _pickled_paths(item, f"{name}[{key!r}]")]
+
+
+def _open_for_reading(path_or_file: PathOrFile) -> tuple[str, IO[bytes], bool]:
+    if not isinstance(path_or_file, (str, os.PathLike)):
+        return str(getattr(path_or_file, "name", f"<{type(path_or_file).__name__}>")), path_or_file, False
+    given = str(os.fspath(path_or_file))
+    candidates = [given] if given.endswith(".zip") else [given, f"{given}.zip"]  # as SB3: "run" may be "run.zip"
+    for candidate in candidates:
+        with contextlib.suppress(FileNotFoundError):
+            return candidate, open(candidate, "rb"), True
+    raise FileNotFoundError(errno.ENOENT, f"No saved model at {given!r} (tried {' and '.join(candidates)})", given)
+
+
+def _read_data(archive: zipfile.ZipFile, label: str, custom_objects: dict[str, Any] | None, classes: Classes,
+               allow_pickle_code_execution: bool) -> dict[str, Any]:
+    text = archive.read("data").decode("utf-8") if "data" in archive.namelist() else "null"
+    parsed = json.loads(text)
+    if not isinstance(parsed, dict):
+        raise CorruptModelFileError(label, "it has no 'data' entry holding a JSON object")
+    custom = custom_objects or {}
+    # Entries replaced by custom_objects are never looked at, as in SB3.
+    pickled = [found for key, item in parsed.items() if key not in custom
+               for found in _pickled_paths(item, f"data[{key!r}]")]
+    if pickled and not allow_pickle_code_execution:
+        raise UnsafeModelFileError(
+            f"{label!r} holds pickled Python objects ({', '.join(pickled)}): unpickling them would run code from the "
+            "file, so nothing was loaded. Only for a file you trust (e.g. one you saved with an older version), pass "
+            "allow_pickle_code_execution=True, which runs that code, or replace those entries with custom_objects.")
+    # The caller opted in: SB3 unpickles the top-level entries (nested ones stay dicts, as in SB3).
+    unpickled = json_to_data(text, custom_objects=custom_objects) if pickled else {}
+    data: dict[str, Any] = {}
+    for key, item in parsed.items():
+        if key in custom:
+            data[key] = custom[key]
+        elif not (isinstance(item, dict) and PICKLE_KEY in item):
+            data[key] = decode_value(item, f"data[{key!r}]", classes)
+        elif key in unpickled:  # SB3 warns about (and leaves out) what it could not unpickle
+            data[key] = unpickled[key]
+    return data
+
+
+def _read_tensors(archive: zipfile.ZipFile, label: str, device: th.device) -> tuple[dict[str, Any], Any]:
+    params: dict[str, Any] = {}
+    for entry in (name for name in archive.namelist() if os.path.splitext(name)[1] == ".pth"):
+        raw = archive.read(entry)
+        try:  # weights_only always: a .pth is a pickle too, and only tensors and plain containers may come out of it
+            params[os.path.splitext(entry)[0]] = th.load(io.BytesIO(raw), map_location=device, weights_only=True)
+        except pickle.UnpicklingError as error:
+            # Only torch's own diagnosis: the rest of its message suggests weights_only=False.
+            tail = str(error).split("WeightsUnpickler error:", 1)[-1]
+            reason = next((line.strip() for line in tail.splitlines() if line.strip()), "").split(". ")[0]
+            raise UnsafeModelFileError(
+                f"{label!r}: torch.load(weights_only=True) refused its entry {entry!r} ({reason}): it holds a pickle "
+                "of Python objects other than tensors and plain containers, which could run code, or it is damaged. "
+                "Nothing was loaded (.pth entries are never loaded with weights_only=False).") from error
+        except (RuntimeError, EOFError) as error:
+            raise CorruptModelFileError(label, f"its entry {entry!r} is not a readable tensor file: {error}") from error
+    # The PyTorch variables; the other entries are state dicts ("tensors.pth": the name before SB3 0.9).
+    pytorch_variables = params.pop("pytorch_variables", None)
+    return params, params.pop("tensors", pytorch_variables)
+
+
+def read_model_zip(path_or_file: PathOrFile, *, load_data: bool = True, custom_objects: dict[str, Any] | None = None,
+                   device: th.device | str = "auto", classes: Classes = None,
+                   allow_pickle_code_execution: bool = False) -> tuple[dict[str, Any] | None, dict[str, Any], Any]:
+    """
+    Read a model zip like SB3's ``load_from_zip_file`` (same arguments and result), unpickling nothing by default.
+
+    :param path_or_file: A binary file, or a path (a missing one is also tried with ``.zip`` appended, as in SB3).
+    :param load_data: Whether to read the ``data`` entry (``False``: ``None`` is returned for it).
+    :param custom_objects: Top-level ``data`` entries to use instead of the stored ones (which are then ignored).
+    :param device: Where the tensors go (``"auto"``: CUDA if available).
+    :param classes: The classes that a stored class may name, by alias (e.g. the algorithm's ``policy_aliases``).
+    :param allow_pickle_code_execution: Unpickle ``":serialized:"`` entries with SB3's ``json_to_data``, which RUNS
+        CODE FROM THE FILE: only for files you trust. ``.pth`` entries are read with ``weights_only=True`` anyway.
+    :return: The class parameters, the state dicts by name, and the PyTorch variables.
+    :raises FileNotFoundError: If there is no such file (named as given).
+    :raises UnsafeModelFileError: If it holds pickles (in ``data`` without the opt-in, or in a ``.pth``).
+    :raises CorruptModelFileError: If it is truncated or corrupt (``SerializationError`` if a tagged value is bad).
+    """
+    device = get_device(device)
+    label, file, owned = _open_for_reading(path_or_file)
+    try:
+        with zipfile.ZipFile(file) as archive:
+            data = (_read_data(archive, label, custom_objects, classes, allow_pickle_code_execution)
+                    if load_data else None)
+            params, pytorch_variables = _read_tensors(archive, label, device)
+    # What zipfile, zlib, json and torch raise on a damaged file (NotImplementedError: an unknown compression).
+    except (zipfile.BadZipFile, zlib.error, EOFError, NotImplementedError, RuntimeError, UnicodeDecodeError,
+            json.JSONDecodeError) as error:
+        # SB3's wording for a file that is no zip at all, kept so that its users' checks still match.
+        detail = f"it wasn't a zip-file: {error}" if isinstance(error, zipfile.BadZipFile) else None
+        raise CorruptModelFileError(label, detail or f"{type(error).__name__}: {error}") from error
+    finally:
+        if owned:
+            file.close()
+    return data, params, pytorch_variables
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)  # signal 0 only checks (the callers skip Windows, where it would send CTRL_C_EVENT)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's live process
+        pass
+    return True
+
+
+def remove_stale_temporaries(destination: str | os.PathLike, stale_after: float = STALE_AFTER_S) -> list[pathlib.Path]:
+    """
+    Remove the temporaries that killed saves of ``destination`` left next to it: those whose writer (its host and
+    pid are in the name) is dead, and any older than ``stale_after``. A concurrent save's temporary is left alone.
+
+    :param destination: The model file.
+    :param stale_after: Age (s) after which any temporary of ``destination`` counts as abandoned.
+    :return: The files removed.
+    """
+    destination = pathlib.Path(destination)
+    pattern = re.compile(rf"\.{re.escape(destination.name)}\.([0-9a-f]{{8}})-(\d+)\.[a-z0-9_]+\.tmp")
+    removed, now = [], time.time()
+    with contextlib.suppress(FileNotFoundError), os.scandir(destination.parent) as entries:
+        for entry in entries:
+            if (match := pattern.fullmatch(entry.name)) is None:
+                continue
+            with contextlib.suppress(OSError):  # gone already (another save removed it), a folder, or not ours
+                dead = os.name != "nt" and match[1] == _HOST_TAG and not _pid_alive(int(match[2]))
+                if dead or now - entry.stat(follow_symlinks=False).st_mtime > stale_after:
+                    os.remove(entry.path)
+                    removed.append(pathlib.Path(entry.path))
+    return removed
+
+
+def _current_umask() -> int:
+    # Linux reports it; os.umask() can only set it (changing it for a moment for every thread).
+    with contextlib.suppress(OSError, ValueError, StopIteration), open("/proc/self/status") as status:
+        return int(next(line for line in status if line.startswith("Umask:")).split()[1], 8)
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def _write_archive(stream: IO[bytes], text: str | None, params: dict[str, Any] | None, pytorch_variables: Any) -> None:
+    with zipfile.ZipFile(stream, mode="w") as archive:
+        if text is not None:
+            archive.writestr("data", text)
+        tensors = {"pytorch_variables": pytorch_variables} if pytorch_variables is not None else {}
+        for file_name, value in {**tensors, **(params or {})}.items():
+            with archive.open(file_name + ".pth", mode="w", force_zip64=True) as entry:
+                th.save(value, entry)
+        archive.writestr("_stable_baselines3_version", sb3.__version__)
+        archive.writestr("system_info.txt", get_system_info(print_info=False)[1])
+
+
+def write_model_zip(path_or_file: PathOrFile, data: dict[str, Any] | None, params: dict[str, Any] | None = None,
+                    pytorch_variables: Any = None, *, classes: Classes = None) -> pathlib.Path | None:
+    """
+    Write a model zip in SB3's layout (``data``, ``*.pth``, ``_stable_baselines3_version``, ``system_info.txt``) with
+    :func:`encode_value`. A path is written into ``.<name>.<host>-<pid>.<random>.tmp`` next to it, then moved into
+    place, so that a failed or killed save leaves a previous file whole (and :func:`remove_stale_temporaries` its
+    temporary at the next save). The file's permissions follow the umask.
+
+    :param path_or_file: A binary file, or a path (``.zip`` is appended when it has no suffix, as in SB3).
+    :param data: The class parameters (str keys), or ``None`` for no ``data`` entry.
+    :param params: State dicts by name, each written to ``<name>.pth`` (only tensors and plain containers load back).
+    :param pytorch_variables: Other PyTorch variables (``pytorch_variables.pth``), or ``None``.
+    :param classes: Classes that may be stored, by alias (e.g. the algorithm's ``policy_aliases``).
+    :return: The path written (``None`` for a file).
+    :raises SerializationError: If a value of ``data`` cannot be encoded (nothing is written then).
+    """
+    # Encoded first, so that a value that cannot be saved fails before anything is touched.
+    if data is not None and any(type(key) is not str for key in data):
+        raise SerializationError(f"data's keys must be attribute names, not {list(data)!r}.")
+    encoded = None if data is None else {k: encode_value(v, f"data[{k!r}]", classes) for k, v in data.items()}
+    text = None if encoded is None else json.dumps(encoded, indent=4, allow_nan=False)
+    if not isinstance(path_or_file, (str, os.PathLike)):
+        _write_archive(path_or_file, text, params, pytorch_variables)
+        return None
+    destination = pathlib.Path(path_or_file)
+    destination = destination if destination.suffix else destination.with_name(destination.name + ".zip")
+    destination.parent.mkdir(parents=True, exist_ok=True)
+    remove_stale_temporaries(destination)
+    prefix = f".{destination.name}.{_HOST_TAG}-{os.getpid()}."
+    handle, temporary = tempfile.mkstemp(prefix=prefix, suffix=".tmp", dir=destination.parent)
+    try:
+        with os.fdopen(handle, "wb") as stream:
+            _write_archive(stream, text, params, pytorch_variables)
+            stream.flush()
+            os.fsync(stream.fileno())  # on disk before the rename makes it the model
+        os.chmod(temporary, 0o666 & ~_current_umask())  # mkstemp creates 0600
+        os.replace(temporary, destination)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.remove(temporary)
+        raise
+    return destination

@@ -1,0 +1,599 @@
+"""The shared knowledge of cross-domain lifelong policy gradients (Bou Ammar, Eaton, Luna, Ruvolo, IJCAI 2015, §5).
+
+Each task ``t`` of group (domain) ``g`` has parameters ``θ_t = Ψ_g L s_t`` with a repository ``L ∈ R^{d×k}`` shared
+by every group, a projection ``Ψ_g ∈ R^{d_g×d}`` per group and a sparse code ``s_t ∈ R^k`` per task. Given each
+task's one-step solution ``α_t`` and Hessian ``Γ_t`` (see :mod:`sb3_xdomain.learners`; ``θ`` is the row-major vec
+of the ``(n_a, n_x)`` gain matrix), the knowledge base minimises the paper's eq. 5
+
+    ê = Σ_g (1/|G_g|) Σ_{t∈G_g} [ ||α_t − Ψ_g L s_t||²_{Γ_t} + μ1 ||s_t||₁ ] + μ2 Σ_g ||Ψ_g||²_F + μ3 ||L||²_F
+
+by alternating over ``L``, ``Ψ_g`` (:mod:`~sb3_xdomain.knowledge.update_rules`) and the codes (the Lasso of
+:mod:`~sb3_xdomain.knowledge.encoding`), from per-group sufficient statistics
+(:mod:`~sb3_xdomain.knowledge.statistics`) so that no step loops over the tasks.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from typing import Any
+
+import numpy as np
+
+from sb3_xdomain.knowledge import persistence
+from sb3_xdomain.knowledge.encoding import fit_projection, lasso_code, revive_columns
+from sb3_xdomain.knowledge.guards import divergence, objective_before_update
+from sb3_xdomain.knowledge.statistics import GroupStatistics, explicit_objective, explicit_statistics, vec
+from sb3_xdomain.knowledge.update_rules import basis_steps, gradient_L, gradient_psi
+from sb3_xdomain.knowledge.validation import check_params, checked_task_inputs
+
+MU_DEFAULT = math.exp(-5)  # the paper's μ1 = μ2 = μ3 = e⁻⁵ (§7)
+#: How much one update of L and Ψ_g may raise ê before it counts as diverged (only a user's step size can raise it).
+DIVERGENCE_FACTOR = 1e3
+
+
+PARAM_NAMES = (
+    "n_components", "latent_dim", "mu1", "mu2", "mu3", "update_rule", "learning_rate_L", "learning_rate_psi",
+    "n_gradient_steps", "damping", "psi_init", "fixed_projection", "lasso_max_iter", "lasso_tol", "auto_revive",
+    "code_prior", "seed",
+)
+# The learned attributes: what a failed first call deletes again.
+_LEARNED = ("L_", "rng_", "latent_dim_", "psi_", "param_dims_", "statistics_", "task_groups_", "alphas_", "hessians_",
+            "codes_", "nnz_counts_", "code_sum_")
+
+
+class KnowledgeBase:
+    """Shared repository ``L``, group projections ``Ψ_g`` and sparse task codes (paper §5, eq. 5-7).
+
+    Estimator-like (scikit-learn habits): ``__init__`` only stores the parameters; learned state ends in ``_``
+    and is created when the first group is added. Every public call either completes or leaves the state as it
+    was (it raises ``ValueError``).
+
+    **Round.** :meth:`observe_task` (stores ``α_t, Γ_t``; a new task is encoded at once), :meth:`update_basis`
+    (``L`` and ``Ψ_g``), :meth:`reencode` (Lasso for ``s_t``). None of them loops over the tasks.
+
+    **Update rules** (:data:`~sb3_xdomain.knowledge.update_rules.UPDATE_RULES`): ``"gradient"``, the paper's eq. 6
+    and 7 re-derived, or ``"exact"`` (default), damped block minimisers of eq. 5 in ``L`` and in ``Ψ_g``.
+    ``damping = ρ`` makes each solve the proximal step ``argmin ê + ρ ||X − X_prev||²_F``; without it the solve
+    sends every direction no task constrains to 0 and collapses the basis (docs/design.md §2 gives the
+    derivation and the measurements behind the default ρ = 0.1). ``L`` (``Ψ_g``) is left unchanged while every
+    code (of the group) is zero: the minimiser ``L = 0`` would be a fixed point nothing recovers from.
+
+    **A new group.** ``Ψ_g`` starts as the truncated identity ``I_{d_g×d}``; with ``psi_init="fit"`` (default) it
+    gets, at the group's first task, the minimum-norm correction that makes ``Ψ_g L s = α_t`` exact
+    (:func:`~sb3_xdomain.knowledge.encoding.fit_projection`); ``"random"`` draws ``Ψ_g ~ N(0, 1/d)``.
+
+    **L.** Drawn from ``N(0, 1)`` with the seeded generator, columns scaled to unit norm. A column whose codes are
+    all zero gets no data and the exact solve sets it to 0, after which the Lasso can never pick it again; with
+    ``auto_revive`` such columns are drawn again before every encoding (ELLA), which changes no task's ``θ``.
+
+    **PG-ELLA.** ``fixed_projection=True`` is the paper's single-domain special case (Bou Ammar et al., ICML 2014):
+    exactly one group, ``Ψ = I``, ``d = d_g`` (``latent_dim`` and ``psi_init`` are ignored), and the constant
+    ``μ2 ||I||²`` is left out of the objective.
+
+    **Prior-centred encoding** (``code_prior="group_mean"``, ``docs/prior.md``): the Lasso shrinks a code towards
+    the mean code ``s̄_g`` of the group's *other* tasks instead of 0, so a new task is described as the group's
+    typical task plus sparse deviations. The ``objective`` diagnostic still reports the paper's ``||s_t||₁``.
+
+    :param n_components: the number ``k`` of latent components (columns of ``L``)
+    :param latent_dim: the number ``d`` of rows of ``L``; ``None``: the parameter dimension of the first group
+    :param mu1: the weight μ1 of the ℓ1 penalty on the codes (paper: e⁻⁵)
+    :param mu2: the weight μ2 of ``||Ψ_g||²_F`` (paper: e⁻⁵)
+    :param mu3: the weight μ3 of ``||L||²_F`` (paper: e⁻⁵)
+    :param update_rule: ``"exact"`` (block minimisers) or ``"gradient"`` (the paper's eq. 6, 7)
+    :param learning_rate_L: the step size η_L of the gradient rule; ``None``: ``1 / λ_max`` of the Hessian of ê
+        in ``L`` (the largest step that is sure to lower ê, recomputed every step)
+    :param learning_rate_psi: the step size η_Ψ of the gradient rule; ``None``: like ``learning_rate_L``
+    :param n_gradient_steps: the number of (``L``, ``Ψ_g``) steps per :meth:`update_basis` (alternating solves for
+        the exact rule)
+    :param damping: the proximal weight ρ of the exact rule, absolute, in the units of Γ; 0: the plain exact block
+        minimiser
+    :param psi_init: how a new group's ``Ψ_g`` starts: ``"fit"``, ``"identity"`` or ``"random"``
+    :param fixed_projection: PG-ELLA: one group, ``Ψ = I``
+    :param lasso_max_iter: ``max_iter`` of scikit-learn's ``Lasso`` (coordinate descent); when it is reached (nearly
+        collinear columns of ``Uᵀ B_g``), scikit-learn's ``LassoLars`` solves the same problem exactly instead
+    :param lasso_tol: ``tol`` of scikit-learn's ``Lasso`` (small: the problems have ``k`` unknowns)
+    :param auto_revive: call :meth:`revive_dead_columns` before every Lasso encoding
+    :param code_prior: where the Lasso shrinks a code: ``"zero"`` (the paper, ``μ1 ||s||₁``) or
+        ``"group_mean"`` (``μ1 ||s − s̄_g||₁``)
+    :param seed: seed of the generator that draws ``L``, random ``Ψ_g`` and revived columns
+    """
+
+    def __init__(
+        self,
+        n_components: int = 2,
+        latent_dim: int | None = 4,
+        mu1: float = MU_DEFAULT,
+        mu2: float = MU_DEFAULT,
+        mu3: float = MU_DEFAULT,
+        update_rule: str = "exact",
+        learning_rate_L: float | None = None,
+        learning_rate_psi: float | None = None,
+        n_gradient_steps: int = 1,
+        damping: float = 0.1,
+        psi_init: str = "fit",
+        fixed_projection: bool = False,
+        lasso_max_iter: int = 10_000,
+        lasso_tol: float = 1e-10,
+        auto_revive: bool = True,
+        code_prior: str = "zero",
+        seed: int | None = None,
+    ) -> None:
+        self.n_components = n_components
+        self.latent_dim = latent_dim
+        self.mu1 = mu1
+        self.mu2 = mu2
+        self.mu3 = mu3
+        self.update_rule = update_rule
+        self.learning_rate_L = learning_rate_L
+        self.learning_rate_psi = learning_rate_psi
+        self.n_gradient_steps = n_gradient_steps
+        self.damping = damping
+        self.psi_init = psi_init
+        self.fixed_projection = fixed_projection
+        self.lasso_max_iter = lasso_max_iter
+        self.lasso_tol = lasso_tol
+        self.auto_revive = auto_revive
+        self.code_prior = code_prior
+        self.seed = seed
+
+
+    def get_params(self) -> dict[str, Any]:
+        """The constructor parameters (scikit-learn style).
+
+        :return: a dict of parameter name to value
+        """
+        return {name: getattr(self, name) for name in PARAM_NAMES}
+
+    def set_params(self, **params: Any) -> KnowledgeBase:
+        """Set constructor parameters (scikit-learn style). The structural ones (``n_components``,
+        ``latent_dim``, ``fixed_projection``) cannot change once the first group was added.
+
+        :param params: parameter name to value
+        :return: self
+        """
+        unknown = set(params) - set(PARAM_NAMES)
+        if unknown:
+            raise ValueError(f"unknown parameter(s) {sorted(unknown)}; valid: {list(PARAM_NAMES)}")
+        if self.is_initialised:
+            for name in ("n_components", "latent_dim", "fixed_projection"):
+                if name in params and params[name] != getattr(self, name):
+                    raise ValueError(f"{name} cannot change after the first group was added")
+        old = self.get_params()
+        for name, value in params.items():
+            setattr(self, name, value)
+        try:
+            check_params(self)
+        except ValueError:
+            for name, value in old.items():
+                setattr(self, name, value)
+            raise
+        return self
+
+    def __repr__(self) -> str:
+        defaults = KnowledgeBase().get_params()
+        changed = ", ".join(f"{k}={v!r}" for k, v in self.get_params().items() if v != defaults[k])
+        return f"KnowledgeBase({changed})"
+
+    @property
+    def is_initialised(self) -> bool:
+        """Whether the learned state exists (a first group was added)."""
+        return getattr(self, "L_", None) is not None
+
+    def _require_group(self, group: str) -> None:
+        if not self.is_initialised or group not in self.psi_:
+            known = list(self.psi_) if self.is_initialised else []
+            raise ValueError(f"unknown group {group!r}; known groups: {known}. Add it with add_group()")
+
+    def _require_task(self, task: str) -> None:
+        if not self.is_initialised or task not in self.task_groups_:
+            raise ValueError(f"unknown task {task!r}: observe it first with observe_task()")
+
+    def has_group(self, group: str) -> bool:
+        """Whether ``group`` was added."""
+        return self.is_initialised and group in self.psi_
+
+    def has_task(self, task: str) -> bool:
+        """Whether ``task`` was observed."""
+        return self.is_initialised and task in self.task_groups_
+
+    @property
+    def groups(self) -> list[str]:
+        """The groups, in the order they were added."""
+        return list(self.psi_) if self.is_initialised else []
+
+    @property
+    def tasks(self) -> list[str]:
+        """The tasks, in the order they were first observed."""
+        return list(self.task_groups_) if self.is_initialised else []
+
+    def group_of(self, task: str) -> str:
+        """The group of ``task``."""
+        self._require_task(task)
+        return self.task_groups_[task]
+
+    def n_tasks(self, group: str | None = None) -> int:
+        """The number of tasks of ``group`` (``|G_g|``), or of all groups for ``None``."""
+        if group is None:
+            return len(self.task_groups_) if self.is_initialised else 0
+        self._require_group(group)
+        return self.statistics_[group].n
+
+    @property
+    def n_nonzero_codes(self) -> int:
+        """The number of non-zero code entries over all tasks."""
+        return int(self.nnz_counts_.sum()) if self.is_initialised else 0
+
+    def param_dim(self, group: str) -> int:
+        """The parameter dimension ``d_g`` of ``group``."""
+        self._require_group(group)
+        return self.param_dims_[group]
+
+    def code(self, task: str) -> np.ndarray:
+        """A copy of the code ``s_t``."""
+        self._require_task(task)
+        return self.codes_[task].copy()
+
+    def basis(self, group: str) -> np.ndarray:
+        """The group's basis ``B_g = Ψ_g L``, ``(d_g, k)``."""
+        self._require_group(group)
+        return self.psi_[group] @ self.L_
+
+    def theta(self, task: str) -> np.ndarray:
+        """The task's parameters ``θ_t = Ψ_g L s_t``, ``(d_g,)`` (row-major vec of its ``(n_a, n_x)`` gain)."""
+        self._require_task(task)
+        return self.basis(self.task_groups_[task]) @ self.codes_[task]
+
+    def prior_code(self, group: str, exclude: str | None = None) -> np.ndarray | None:
+        """The group's mean code ``s̄_g`` over its tasks (without ``exclude``), ``None`` if there are none.
+
+        :param group: the group name
+        :param exclude: a task left out of the mean (leave-one-out: a task's own prior excludes it)
+        """
+        self._require_group(group)
+        stats = self.statistics_[group]
+        total, count = stats.s, stats.n
+        if exclude is not None and self.task_groups_.get(exclude) == group:
+            total, count = total - self.codes_[exclude], count - 1
+        return None if count == 0 else total / count
+
+    def prior_theta(self, group: str) -> np.ndarray | None:
+        """The group's prior policy ``B_g s̄_g = Ψ_g L s̄_g`` (the mean ``θ_t`` of its tasks), ``None`` if it has
+        no task yet. What a new task of the group starts from with ``new_task_start="prior"``.
+
+        :param group: the group name
+        """
+        if not self.has_group(group):
+            return None
+        code = self.prior_code(group)
+        return None if code is None else self.basis(group) @ code
+
+    def _centre(self, group: str, exclude: str | None = None) -> np.ndarray | None:
+        """The Lasso's centre for a task of ``group``: its prior code with ``code_prior="group_mean"``."""
+        return self.prior_code(group, exclude) if self.code_prior == "group_mean" else None
+
+    # ------------------------------------------------------------------ groups and tasks
+    def _initialise(self, first_param_dim: int) -> None:
+        """Create the learned state; ``d`` follows from ``latent_dim`` or the first group."""
+        check_params(self)
+        derived = self.fixed_projection or self.latent_dim is None
+        latent_dim = first_param_dim if derived else int(self.latent_dim)
+        self.rng_ = np.random.default_rng(self.seed)
+        L = self.rng_.standard_normal((latent_dim, self.n_components))
+        self.L_ = L / np.linalg.norm(L, axis=0, keepdims=True)
+        self.latent_dim_ = latent_dim
+        self.psi_: dict[str, np.ndarray] = {}
+        self.param_dims_: dict[str, int] = {}
+        self.statistics_: dict[str, GroupStatistics] = {}
+        self.task_groups_: dict[str, str] = {}
+        self.alphas_: dict[str, np.ndarray] = {}
+        self.hessians_: dict[str, np.ndarray] = {}
+        self.codes_: dict[str, np.ndarray] = {}
+        self.nnz_counts_ = np.zeros(self.n_components, dtype=np.int64)  # per column of L: tasks with s_j != 0
+        self.code_sum_ = np.zeros(self.n_components)  # Σ_t s_t over every task (the "fit" fallback)
+
+    def add_group(self, group: str, param_dim: int) -> None:
+        """Start a new group: its ``Ψ_g`` (truncated identity, or random for ``psi_init="random"``; see the class
+        docstring) and empty statistics. :meth:`observe_task` calls it for an unknown group.
+
+        :param group: the group name
+        :param param_dim: the group's parameter dimension ``d_g = n_a · n_x``
+        :raises ValueError: for a known group, a bad dimension, or a second group with ``fixed_projection``
+        """
+        if not (isinstance(param_dim, (int, np.integer)) and param_dim >= 1):
+            raise ValueError(f"param_dim must be an int >= 1, got {param_dim!r}")
+        param_dim = int(param_dim)
+        if self.has_group(group):
+            raise ValueError(f"group {group!r} already exists (d_g = {self.param_dims_[group]})")
+        if self.fixed_projection and self.is_initialised and self.psi_:
+            raise ValueError(
+                f"fixed_projection=True (PG-ELLA) has exactly one group, {self.groups[0]!r}; cannot add {group!r}"
+            )
+        check_params(self)
+        rng_state = self.rng_.bit_generator.state if self.is_initialised else None
+        created = not self.is_initialised
+        try:
+            if created:
+                self._initialise(param_dim)
+            d = self.latent_dim_
+            if self.psi_init == "random" and not self.fixed_projection:
+                psi = self.rng_.standard_normal((param_dim, d)) / math.sqrt(d)
+            else:
+                psi = np.eye(param_dim, d)
+        except BaseException:
+            self._rollback(created, rng_state)
+            raise
+        self.psi_[group] = psi
+        self.param_dims_[group] = param_dim
+        self.statistics_[group] = GroupStatistics.zeros(self.n_components, param_dim)
+
+    def _rollback(self, created: bool, rng_state: dict | None) -> None:
+        """Undo a failed call: delete the learned state it created, or restore the generator it advanced."""
+        if created:
+            for name in _LEARNED:
+                if hasattr(self, name):
+                    delattr(self, name)
+        elif rng_state is not None:
+            self.rng_.bit_generator.state = rng_state
+
+    def encode(
+        self, alpha: np.ndarray, hessian: np.ndarray, basis: np.ndarray, centre: np.ndarray | None = None
+    ) -> np.ndarray:
+        """The Lasso code of ``α`` in ``basis`` with this knowledge base's μ1 and solver settings (paper §5.2).
+
+        :param alpha: ``(d_g,)`` α_t
+        :param hessian: ``(d_g, d_g)`` Γ_t
+        :param basis: ``(d_g, k)`` the basis
+        :param centre: the centre of the ℓ1 penalty (``None``: 0)
+        :return: the code ``(k,)``
+        """
+        return lasso_code(alpha, hessian, basis, self.mu1, centre, self.lasso_max_iter, self.lasso_tol)
+
+    def _dead_columns(self) -> np.ndarray:
+        if not self.task_groups_:
+            return np.zeros(self.n_components, dtype=bool)
+        return self.nnz_counts_ == 0
+
+    def _revived(self, L: np.ndarray) -> tuple[np.ndarray, int]:
+        """``L`` with its dead columns drawn again (a new array), and how many."""
+        return revive_columns(L, self._dead_columns(), self.rng_)
+
+    def revive_dead_columns(self) -> int:
+        """Draw again every column of ``L`` whose codes are all zero (ELLA, Ruvolo & Eaton 2013, re-initialises
+        them before encoding). No task's ``θ`` changes; the statistics (in terms of ``α, Γ, s``) stay valid. A
+        no-op before the first task.
+
+        :return: the number of columns drawn again
+        """
+        if not self.is_initialised:
+            return 0
+        L, n_dead = self._revived(self.L_)
+        self.L_ = L
+        return n_dead
+
+    def _fit_psi(self, psi: np.ndarray, L: np.ndarray, alpha: np.ndarray, hessian: np.ndarray) -> np.ndarray:
+        """``psi_init="fit"``: the code in the current basis, else the mean code of all tasks, else ``1/k``."""
+        candidates = [self.encode(alpha, hessian, psi @ L)]
+        if self.task_groups_:
+            candidates.append(self.code_sum_ / len(self.task_groups_))
+        candidates.append(np.full(self.n_components, 1.0 / self.n_components))
+        return fit_projection(psi, L, alpha, candidates)
+
+    def observe_task(self, task: str, group: str, alpha: np.ndarray, hessian: np.ndarray) -> None:
+        """Store a task's ``α_t`` and ``Γ_t`` and update the group's statistics.
+
+        A revisited task keeps its code: its old contribution (old ``α, Γ``) is subtracted and the new one
+        added. A new task is encoded at once (Lasso in the current basis; for the first task of a group with
+        ``psi_init="fit"``, ``Ψ_g`` is fitted first) so that it contributes to the next :meth:`update_basis`.
+        An unknown group is added with ``d_g = alpha.size``.
+
+        :param task: the task name
+        :param group: the task's group
+        :param alpha: ``(d_g,)`` the one-step solution α_t (row-major vec of the ``(n_a, n_x)`` gain)
+        :param hessian: ``(d_g, d_g)`` Γ_t, symmetric positive (semi-)definite
+        :raises ValueError: on a wrong shape, NaN/inf, a non-PSD Γ, α or Γ beyond the supported scale
+            (:data:`~sb3_xdomain.knowledge.guards.SUPPORTED_SCALE`), or a task under a new group; the state is unchanged
+        """
+        alpha, hessian = checked_task_inputs(self, task, group, alpha, hessian)
+        new_group = not self.has_group(group)
+        created = not self.is_initialised
+        rng_state = None if created else self.rng_.bit_generator.state
+        if new_group:
+            self.add_group(group, alpha.shape[0])
+        try:
+            stats = self.statistics_[group].copy()
+            L, psi = self.L_, self.psi_[group]
+            nnz_counts, code_sum = self.nnz_counts_.copy(), self.code_sum_.copy()
+            if task in self.task_groups_:
+                code = self.codes_[task]
+                stats.add(self.alphas_[task], self.hessians_[task], code, -1.0)
+            else:
+                if self.auto_revive:
+                    L, _ = self._revived(L)
+                if self.psi_init == "fit" and stats.n == 0 and not self.fixed_projection:
+                    psi = self._fit_psi(psi, L, alpha, hessian)
+                code = self.encode(alpha, hessian, psi @ L, self._centre(group))
+                nnz_counts += code != 0
+                code_sum += code
+            stats.add(alpha, hessian, code, +1.0)
+            if not stats.is_finite():
+                raise ValueError(f"the statistics of group {group!r} overflowed; α or Γ of task {task!r} is too large")
+        except BaseException:
+            if new_group:
+                self._drop_group(group, created)
+            self._rollback(created, rng_state)
+            raise
+        # commit
+        self.L_, self.psi_[group], self.statistics_[group] = L, psi, stats
+        self.nnz_counts_, self.code_sum_ = nnz_counts, code_sum
+        self.task_groups_[task] = group
+        self.alphas_[task], self.hessians_[task], self.codes_[task] = alpha, hessian, code
+
+    def _drop_group(self, group: str, created: bool) -> None:
+        if created:
+            return  # _rollback deletes the whole learned state
+        for store in (self.psi_, self.param_dims_, self.statistics_):
+            store.pop(group, None)
+
+    def reencode(self, task: str) -> np.ndarray:
+        """Encode ``α_t`` again in the current basis (Lasso, §5.2) and swap the task's contribution.
+
+        :param task: the task name
+        :return: the new code ``s_t`` (a copy)
+        """
+        self._require_task(task)
+        group = self.task_groups_[task]
+        rng_state = self.rng_.bit_generator.state
+        try:
+            L = self.L_
+            if self.auto_revive:
+                L, _ = self._revived(L)
+            alpha, hessian, old = self.alphas_[task], self.hessians_[task], self.codes_[task]
+            code = self.encode(alpha, hessian, self.psi_[group] @ L, self._centre(group, exclude=task))
+            stats = self.statistics_[group].copy()
+            with np.errstate(over="ignore", invalid="ignore"):  # an overflow is refused just below
+                stats.add(alpha, hessian, old, -1.0)
+                stats.add(alpha, hessian, code, +1.0)
+            if not stats.is_finite():
+                raise ValueError(f"re-encoding task {task!r} overflowed the statistics of group {group!r}; its α or Γ "
+                                 "is too large")
+        except BaseException:
+            self._rollback(False, rng_state)
+            raise
+        self.L_ = L
+        self.statistics_[group] = stats
+        self.nnz_counts_ = self.nnz_counts_ - (old != 0) + (code != 0)
+        self.code_sum_ = self.code_sum_ - old + code
+        self.codes_[task] = code
+        return code.copy()
+
+    def gradients(self) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """The gradients of ê (eq. 5) from the statistics, at the current ``L``, ``Ψ``, codes.
+
+        :return: ``∂ê/∂L`` ``(d, k)`` and ``{group: ∂ê/∂Ψ_g}`` (zero for ``fixed_projection``)
+        """
+        if not self.is_initialised:
+            raise ValueError("the knowledge base is empty: observe a task first")
+        grad_L = gradient_L(self, self.L_, self.psi_)
+        grad_psi = {
+            g: np.zeros_like(p) if self.fixed_projection else gradient_psi(self, g, self.L_, p)
+            for g, p in self.psi_.items()
+        }
+        return grad_L, grad_psi
+
+    def update_basis(self, group: str, *, update_L: bool = True, update_psi: bool = True) -> dict[str, float]:
+        """Update ``L`` and ``Ψ_g`` (§5.2, "Learning the Policy"): gradient steps (eq. 6, 7 re-derived) or exact
+        alternating block solves (docs/design.md §2), ``n_gradient_steps`` times, ``L`` first.
+
+        :param group: the group whose ``Ψ_g`` is updated (``L`` uses every group)
+        :param update_L: update ``L`` (``False``: keep the shared knowledge fixed, e.g. to learn a novel domain's
+            ``Ψ`` from a trained ``L``, paper Fig. 3)
+        :param update_psi: update ``Ψ_g`` (ignored with ``fixed_projection``)
+        :return: ``{"objective", "objective_before", "delta_L" (||ΔL||_F), "delta_psi" (||ΔΨ_g||_F)}``
+        :raises ValueError: for an unknown group or a numerical failure; the state is then unchanged
+        """
+        self._require_group(group)
+        check_params(self)
+        objective_before = objective_before_update(self)
+        L, psi = self.L_, self.psi_[group]
+        update_L = update_L and any(s.l1 > 0 for s in self.statistics_.values())
+        update_psi = update_psi and not self.fixed_projection and self.statistics_[group].l1 > 0
+        with np.errstate(over="ignore", invalid="ignore"):  # a divergence raises in basis_steps or below instead
+            L, psi = basis_steps(self, group, L, psi, update_L, update_psi)
+            delta_L = float(np.linalg.norm(L - self.L_))
+            delta_psi = float(np.linalg.norm(psi - self.psi_[group]))
+        previous = self.L_, self.psi_[group]
+        self.L_, self.psi_[group] = L, psi
+        with np.errstate(over="ignore", invalid="ignore"):
+            objective = self.objective()
+        # A step may not blow the objective up: a gradient step too long for the curvature (a user's
+        # learning_rate_L) gives finite but meaningless bases (an L of 1e216) long before NaN.
+        problem = divergence(self.update_rule, objective_before, objective, DIVERGENCE_FACTOR)
+        if problem is not None:
+            self.L_, self.psi_[group] = previous
+            raise ValueError(problem)
+        return {
+            "objective": objective,
+            "objective_before": objective_before,
+            "delta_L": delta_L,
+            "delta_psi": delta_psi,
+        }
+
+    def _regularisation(self) -> float:
+        value = self.mu3 * float(np.sum(self.L_**2))
+        if not self.fixed_projection:
+            value += self.mu2 * sum(float(np.sum(p**2)) for p in self.psi_.values())
+        return value
+
+    def objective(self) -> float:
+        """ê of eq. 5 at the current codes, from the statistics (no sum over tasks):
+        ``Σ_g (c_g − 2 vec(B_g)ᵀ b_g + vec(B_g)ᵀ A_g vec(B_g) + μ1 l_g) / |G_g| + μ2 Σ_g ||Ψ_g||² + μ3 ||L||²``.
+
+        :return: the objective (0 for an empty knowledge base)
+        """
+        if not self.is_initialised:
+            return 0.0
+        value = self._regularisation()
+        for group, stats in self.statistics_.items():
+            if stats.n == 0:
+                continue
+            vb = vec(self.psi_[group] @ self.L_)
+            data = stats.c - 2.0 * float(vb @ stats.b) + float(vb @ stats.A @ vb)
+            value += (max(data, 0.0) + self.mu1 * stats.l1) / stats.n
+        return float(value)
+
+    def objective_explicit(self) -> float:
+        """ê of eq. 5 by summing over the tasks (for tests; its cost grows with the number of tasks)."""
+        return explicit_objective(self, self._regularisation() if self.is_initialised else 0.0)
+
+    def recompute_statistics(self) -> None:
+        """Rebuild every statistic from the stored tasks (cost grows with the number of tasks). Removing old
+        contributions accumulates rounding error in ``A_g, b_g, c_g``; call this now and then on long runs."""
+        if not self.is_initialised:
+            return
+        self.statistics_, self.nnz_counts_, self.code_sum_ = explicit_statistics(
+            self.n_components, self.param_dims_, self.task_groups_, self.alphas_, self.hessians_, self.codes_
+        )
+
+    # ------------------------------------------------------------------ state
+    def state_dict(self) -> dict[str, Any]:
+        """Everything needed to restore this knowledge base exactly: the parameters, ``L``, every ``Ψ_g``, each
+        task's ``α, Γ, s`` and group, the statistics and the generator state. Arrays are copies.
+
+        :return: a dict of plain Python containers and numpy arrays
+        """
+        return persistence.state_dict(self)
+
+    def load_state_dict(self, state: dict[str, Any], strict: bool = True) -> KnowledgeBase:
+        """Restore a :meth:`state_dict`: the parameters and the learned state (replacing both).
+
+        :param state: the state
+        :param strict: refuse unknown or missing keys and check the statistics against the stored tasks; with
+            ``False`` unknown keys are ignored and the statistics are rebuilt from the tasks
+        :return: self
+        :raises ValueError: for an inconsistent state; this knowledge base is then unchanged
+        """
+        params = persistence.checked_params(state, strict, PARAM_NAMES)
+        new = KnowledgeBase(**params)
+        check_params(new)
+        if set(state) - {"version", "params"}:
+            persistence.load_learned(new, state, strict)
+        self.__dict__.clear()
+        self.__dict__.update(new.__dict__)
+        return self
+
+    def snapshot(self) -> dict[str, Any]:
+        """The learned state as it is now, cheaply, to :meth:`restore` if a later step of a round fails."""
+        return persistence.snapshot(self, _LEARNED)
+
+    def restore(self, snapshot: dict[str, Any]) -> None:
+        """Return to a :meth:`snapshot` (an empty one: no learned state)."""
+        persistence.restore(self, snapshot, _LEARNED)
+
+    def copy(self) -> KnowledgeBase:
+        """A deep copy (e.g. a snapshot to roll back to).
+
+        :return: the copy
+        """
+        return copy.deepcopy(self)
+

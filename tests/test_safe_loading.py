@@ -1,0 +1,135 @@
+"""A model file is data: saving writes no pickle, loading runs nothing from the file (issue: safe loading)."""
+
+from __future__ import annotations
+
+import json
+import pathlib
+import pickle
+import zipfile
+
+import numpy as np
+import pytest
+from stable_baselines3.common.base_class import BaseAlgorithm
+
+from sb3_xdomain import PG, PGELLA, CrossDomainPGELLA, make_suite_stream
+from sb3_xdomain.common import serialization
+from sb3_xdomain.common.serialization import PICKLE_KEY, UnsafeModelFileError
+
+N, M = 4, 50
+
+
+class Payload:
+    """Unpickling it creates a file: proof that code from the file ran."""
+
+    def __init__(self, marker: pathlib.Path) -> None:
+        self.marker = marker
+
+    def __reduce__(self):
+        return (pathlib.Path.touch, (self.marker,))
+
+
+def stream():
+    return make_suite_stream(suite_seed=0, tasks_per_domain=1, domains=("SM", "CP"))
+
+
+@pytest.fixture(scope="module", params=[CrossDomainPGELLA, PGELLA, PG])
+def saved(request, tmp_path_factory):
+    cls = request.param
+    model = cls("LinearGaussianPolicy", stream(), n_trajectories=N, seed=0)
+    model.learn(4 * N * M)
+    path = tmp_path_factory.mktemp(cls.__name__) / "model.zip"
+    model.save(path)
+    return cls, model, path
+
+
+def rewrite(source: pathlib.Path, target: pathlib.Path, edit) -> pathlib.Path:
+    with zipfile.ZipFile(source) as archive:
+        entries = {name: archive.read(name) for name in archive.namelist()}
+    entries = edit(entries)
+    with zipfile.ZipFile(target, "w") as archive:
+        for name, content in entries.items():
+            archive.writestr(name, content)
+    return target
+
+
+def pickled(marker: pathlib.Path) -> dict:
+    import base64
+
+    import cloudpickle
+
+    return {PICKLE_KEY: base64.b64encode(cloudpickle.dumps(Payload(marker))).decode(), "__module__": "x"}
+
+
+def test_save_writes_data_only_and_load_continues_exactly(saved):
+    cls, model, path = saved
+    with zipfile.ZipFile(path) as archive:
+        assert PICKLE_KEY not in archive.read("data").decode()
+    loaded = cls.load(path, env=stream())
+    obs = np.array([0.3, -0.2])
+    assert np.array_equal(loaded.predict(obs, task="SM-0", deterministic=True)[0],
+                          model.predict(obs, task="SM-0", deterministic=True)[0])
+    for name in model.tasks:
+        assert np.array_equal(loaded.transferred_weights(name), model.transferred_weights(name))
+
+
+@pytest.mark.parametrize("where", ["data", "policy_class", "nested", "pth"])
+def test_no_payload_runs_on_a_default_load(saved, tmp_path, where):
+    cls, _, path = saved
+    marker = tmp_path / "ran"
+
+    def edit(entries):
+        if where == "pth":
+            entries["policy.pth"] = pickle.dumps(Payload(marker))
+            return entries
+        data = json.loads(entries["data"])
+        if where == "data":
+            data["evil"] = pickled(marker)
+        elif where == "policy_class":
+            data["policy_class"] = pickled(marker)
+        else:
+            data["_last_round"] = {"task": pickled(marker)}
+        entries["data"] = json.dumps(data).encode()
+        return entries
+
+    evil = rewrite(path, tmp_path / "evil.zip", edit)
+    for loader in (cls.load, CrossDomainPGELLA.load):
+        with pytest.raises(ValueError) as error:
+            loader(evil, env=stream())
+        assert not marker.exists()
+        assert where == "pth" or "allow_pickle_code_execution" in str(error.value) or isinstance(
+            error.value, UnsafeModelFileError
+        )
+
+
+def test_a_release_01_file_needs_the_opt_in_and_then_converts(saved, tmp_path):
+    cls, model, _ = saved
+    old = tmp_path / "old.zip"
+    BaseAlgorithm.save(model, old)  # how release 0.1 saved: SB3's cloudpickled data
+    with pytest.raises(UnsafeModelFileError, match="allow_pickle_code_execution"):
+        cls.load(old, env=stream())
+    loaded = cls.load(old, env=stream(), allow_pickle_code_execution=True)
+    loaded.save(tmp_path / "converted.zip")
+    converted = cls.load(tmp_path / "converted.zip", env=stream())
+    for name in model.tasks:
+        assert np.array_equal(converted.transferred_weights(name), model.transferred_weights(name))
+
+
+def test_an_interrupted_save_leaves_nothing_behind_next_time(saved, tmp_path):
+    _, model, _ = saved
+    # The name an interrupted save leaves: its host tag and the pid of a writer that is gone.
+    stale = tmp_path / f".model.zip.{serialization._HOST_TAG}-999999999.dead.tmp"
+    stale.write_bytes(b"half a model")
+    model.save(tmp_path / "model.zip")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["model.zip"]
+
+
+def test_truncated_and_missing_files_say_so(saved, tmp_path):
+    cls, _, path = saved
+    raw = path.read_bytes()
+    cut = tmp_path / "cut.zip"
+    cut.write_bytes(raw[: int(0.97 * len(raw))])
+    with pytest.raises(ValueError, match="truncated or corrupt") as error:
+        cls.load(cut)
+    assert "PPO" not in str(error.value)
+    with pytest.raises(FileNotFoundError, match="nope"):
+        cls.load(tmp_path / "nope")
