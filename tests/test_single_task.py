@@ -251,3 +251,22 @@ def test_several_envs_are_refused_with_what_to_do():
             PG("LinearGaussianPolicy", venv)
     finally:
         venv.close()
+
+
+def test_the_users_env_is_stepped_only_by_training():
+    # The normalised return's zero-policy reference must not run extra episodes on the user's own env object.
+    from stable_baselines3.common.monitor import Monitor
+
+    env = Monitor(gym.make("Pendulum-v1"))
+    model = PG("LinearGaussianPolicy", env, n_trajectories=4, seed=0)
+    model.learn(2 * 4 * 200)
+    assert env.get_total_steps() == model.num_timesteps == 2 * 4 * 200
+
+
+def test_parameters_of_a_compiled_policy_load():
+    # th.compile prefixes a module's keys with "_orig_mod." (SB3 GH#2137); set_parameters takes them.
+    model = PG("LinearGaussianPolicy", gym.make("xdomain/SimpleMass-v0"), n_trajectories=4, seed=0)
+    model.learn(4 * 50)
+    params = model.get_parameters()
+    params["policy"] = {f"_orig_mod.{key}": value for key, value in params["policy"].items()}
+    model.set_parameters(params, exact_match=True)
