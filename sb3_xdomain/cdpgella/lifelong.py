@@ -228,8 +228,11 @@ class LifelongAlgorithm(SB3Interface, BaseAlgorithm):
                     "num_timesteps", "_n_updates", "_last_round", "_last_sample")
 
     def _round_snapshot(self) -> dict[str, Any]:
-        state = {name: copy.deepcopy(getattr(self, name)) for name in self._ROUND_STATE if name != "_last_sample"}
-        state["_last_sample"] = self._last_sample
+        # Taken every round, so as cheap as it can be: a round only appends to the episode buffers and replaces
+        # the last sample (shallow copies suffice); the task records are changed in place (a deep copy, small).
+        shallow = ("ep_info_buffer", "ep_success_buffer", "_last_sample")
+        state = {name: copy.copy(getattr(self, name)) if name in shallow else copy.deepcopy(getattr(self, name))
+                 for name in self._ROUND_STATE}
         state["rng"] = copy.deepcopy(self._rng.bit_generator.state)
         state["knowledge"] = self.knowledge.snapshot()
         return state
