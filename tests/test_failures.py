@@ -14,7 +14,6 @@ import contextlib
 import copy
 import io
 import json
-import math
 import zipfile
 from collections.abc import Iterator
 from typing import Any
@@ -25,6 +24,7 @@ import pytest
 import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.evaluation import evaluate_policy
+from state_equality import same
 
 from sb3_xdomain import PG, PGELLA, CrossDomainPGELLA, MultiDomainTaskStream, make_suite_stream
 from sb3_xdomain.envs import DOMAINS, make_paper_suite
@@ -53,20 +53,6 @@ def reversed_stream() -> MultiDomainTaskStream:
 def make_model(cls: type, env: Any = None, **kwargs: Any) -> Any:
     kwargs.setdefault("n_trajectories", N)
     return cls("LinearGaussianPolicy", env if env is not None else stream(), seed=0, **kwargs)
-
-
-def same(a: Any, b: Any) -> bool:
-    """Exact equality of nested dicts, sequences, arrays and tensors (bit for bit)."""
-    if isinstance(a, dict):
-        return isinstance(b, dict) and set(a) == set(b) and all(same(a[k], b[k]) for k in a)
-    if isinstance(a, (list, tuple)):
-        return type(a) is type(b) and len(a) == len(b) and all(same(x, y) for x, y in zip(a, b, strict=True))
-    if isinstance(a, th.Tensor):
-        return (isinstance(b, th.Tensor) and a.dtype == b.dtype and a.shape == b.shape
-                and a.cpu().numpy().tobytes() == b.cpu().numpy().tobytes())
-    if isinstance(a, np.ndarray):
-        return isinstance(b, np.ndarray) and a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes()
-    return type(a) is type(b) and (a == b or (isinstance(a, float) and math.isnan(a) and math.isnan(b)))
 
 
 def model_state(model: Any) -> dict[str, Any]:

@@ -29,10 +29,10 @@ from unittest import mock
 
 import numpy as np
 import pytest
-import torch as th
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from state_equality import same
 
 import sb3_xdomain
 from sb3_xdomain import PG, PGELLA, CrossDomainPGELLA, make_suite_stream
@@ -58,23 +58,6 @@ def raised_by_package(error: BaseException) -> bool:
     """Whether the innermost frame that raised ``error`` is the package's own code (not a library's)."""
     frames = traceback.extract_tb(error.__traceback__)
     return bool(frames) and pathlib.Path(frames[-1].filename).resolve().is_relative_to(PACKAGE)
-
-
-def same(a: Any, b: Any) -> bool:
-    """Exact equality of nested states: dicts, sequences, arrays and tensors bit for bit, floats by their bits."""
-    if isinstance(a, dict):
-        return isinstance(b, dict) and set(a) == set(b) and all(same(a[k], b[k]) for k in a)
-    if isinstance(a, (list, tuple)):
-        return type(a) is type(b) and len(a) == len(b) and all(same(x, y) for x, y in zip(a, b, strict=True))
-    if isinstance(a, th.Tensor):
-        return (isinstance(b, th.Tensor) and a.dtype == b.dtype and a.shape == b.shape
-                and a.detach().cpu().numpy().tobytes() == b.detach().cpu().numpy().tobytes())
-    if isinstance(a, np.ndarray):
-        return (isinstance(b, np.ndarray) and a.dtype == b.dtype and a.shape == b.shape
-                and a.tobytes() == b.tobytes())
-    if isinstance(a, float):
-        return isinstance(b, float) and np.float64(a).tobytes() == np.float64(b).tobytes()
-    return type(a) is type(b) and a == b
 
 
 def finite_state(kb: KnowledgeBase) -> bool:
