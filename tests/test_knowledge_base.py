@@ -94,10 +94,13 @@ def test_gradients_match_finite_differences():
 def test_statistics_give_the_gradients_of_explicit_sums_after_revisit_and_reencode():
     kb = filled_kb(seed=4)
     rng = np.random.default_rng(40)
-    old_code = kb.code("t1")
-    # revisit t1 with a new α, Γ: its old contribution must leave the statistics
-    kb.observe_task("t1", kb.group_of("t1"), rng.standard_normal(4), random_spd(rng, 4))
-    np.testing.assert_array_equal(kb.code("t1"), old_code)
+    # revisit t1 with a new α, Γ: its old contribution must leave the statistics, and the revisit is encoded in the
+    # current basis before the update (as ELLA does; docs/prior.md, issue 18)
+    group = kb.group_of("t1")
+    alpha, hessian = rng.standard_normal(4), random_spd(rng, 4)
+    expected = kb.encode(alpha, hessian, kb.basis(group), kb.prior_code(group, exclude="t1"))
+    kb.observe_task("t1", group, alpha, hessian)
+    np.testing.assert_allclose(kb.code("t1"), expected)
     kb.update_basis("mid")
     kb.reencode("t1")
     kb.reencode("t4")

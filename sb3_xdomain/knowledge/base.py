@@ -31,7 +31,6 @@ MU_DEFAULT = math.exp(-5)  # the paper's μ1 = μ2 = μ3 = e⁻⁵ (§7)
 #: How much one update of L and Ψ_g may raise ê before it counts as diverged (only a user's step size can raise it).
 DIVERGENCE_FACTOR = 1e3
 
-
 PARAM_NAMES = (
     "n_components", "latent_dim", "mu1", "mu2", "mu3", "update_rule", "learning_rate_L", "learning_rate_psi",
     "n_gradient_steps", "damping", "psi_init", "fixed_projection", "lasso_max_iter", "lasso_tol", "auto_revive",
@@ -136,7 +135,6 @@ class KnowledgeBase:
         self.auto_revive = auto_revive
         self.code_prior = code_prior
         self.seed = seed
-
 
     def get_params(self) -> dict[str, Any]:
         """The constructor parameters (scikit-learn style).
@@ -382,10 +380,9 @@ class KnowledgeBase:
     def observe_task(self, task: str, group: str, alpha: np.ndarray, hessian: np.ndarray) -> None:
         """Store a task's ``α_t`` and ``Γ_t`` and update the group's statistics.
 
-        A revisited task keeps its code: its old contribution (old ``α, Γ``) is subtracted and the new one
-        added. A new task is encoded at once (Lasso in the current basis; for the first task of a group with
-        ``psi_init="fit"``, ``Ψ_g`` is fitted first) so that it contributes to the next :meth:`update_basis`.
-        An unknown group is added with ``d_g = alpha.size``.
+        The task is encoded at once (Lasso in the current basis; for the first task of a group with
+        ``psi_init="fit"``, ``Ψ_g`` is fitted first) so that it contributes to the next :meth:`update_basis`; a
+        revisit's old contribution (old ``α, Γ, s``) is swapped for the new one. A new group gets ``d_g = alpha.size``.
 
         :param task: the task name
         :param group: the task's group
@@ -404,17 +401,20 @@ class KnowledgeBase:
             stats = self.statistics_[group].copy()
             L, psi = self.L_, self.psi_[group]
             nnz_counts, code_sum = self.nnz_counts_.copy(), self.code_sum_.copy()
-            if task in self.task_groups_:
-                code = self.codes_[task]
-                stats.add(self.alphas_[task], self.hessians_[task], code, -1.0)
+            old = self.codes_.get(task)
+            if old is not None:
+                stats.add(self.alphas_[task], self.hessians_[task], old, -1.0)
             else:
+                old = np.zeros(self.n_components)
                 if self.auto_revive:
                     L, _ = self._revived(L)
                 if self.psi_init == "fit" and stats.n == 0 and not self.fixed_projection:
                     psi = self._fit_psi(psi, L, alpha, hessian)
-                code = self.encode(alpha, hessian, psi @ L, self._centre(group))
-                nnz_counts += code != 0
-                code_sum += code
+            # A revisit is encoded again too, before the next update (PG-ELLA's Algorithm 1): with its old code that
+            # update bends B_g until B_g s_old fits the new α_t, for every task of the group (docs/prior.md).
+            code = self.encode(alpha, hessian, psi @ L, self._centre(group, exclude=task))
+            nnz_counts += (code != 0).astype(np.int64) - (old != 0)
+            code_sum += code - old
             stats.add(alpha, hessian, code, +1.0)
             if not stats.is_finite():
                 raise ValueError(f"the statistics of group {group!r} overflowed; α or Γ of task {task!r} is too large")
@@ -488,7 +488,8 @@ class KnowledgeBase:
         :param group: the group whose ``Ψ_g`` is updated (``L`` uses every group)
         :param update_L: update ``L`` (``False``: keep the shared knowledge fixed, e.g. to learn a novel domain's
             ``Ψ`` from a trained ``L``, paper Fig. 3)
-        :param update_psi: update ``Ψ_g`` (ignored with ``fixed_projection``)
+        :param update_psi: update ``Ψ_g`` (ignored with ``fixed_projection``) and, after a step of ``L``, every other
+            group's ``Ψ_h`` (a step of the shared ``L`` moves every basis; docs/prior.md); ``False``: no ``Ψ`` changes
         :return: ``{"objective", "objective_before", "delta_L" (||ΔL||_F), "delta_psi" (||ΔΨ_g||_F)}``
         :raises ValueError: for an unknown group or a numerical failure; the state is then unchanged
         """
@@ -497,27 +498,26 @@ class KnowledgeBase:
         objective_before = objective_before_update(self)
         L, psi = self.L_, self.psi_[group]
         update_L = update_L and any(s.l1 > 0 for s in self.statistics_.values())
-        update_psi = update_psi and not self.fixed_projection and self.statistics_[group].l1 > 0
+        refit_others = update_psi and not self.fixed_projection
+        update_psi = refit_others and self.statistics_[group].l1 > 0
         with np.errstate(over="ignore", invalid="ignore"):  # a divergence raises in basis_steps or below instead
-            L, psi = basis_steps(self, group, L, psi, update_L, update_psi)
+            L, psis = basis_steps(self, group, L, psi, update_L, update_psi, refit_others)
             delta_L = float(np.linalg.norm(L - self.L_))
-            delta_psi = float(np.linalg.norm(psi - self.psi_[group]))
-        previous = self.L_, self.psi_[group]
-        self.L_, self.psi_[group] = L, psi
+            delta_psi = float(np.linalg.norm(psis[group] - self.psi_[group]))
+        previous = self.L_, {g: self.psi_[g] for g in psis}
+        self.L_ = L
+        self.psi_.update(psis)  # Ψ_g and, after a step of L, the other groups' refitted Ψ_h (basis_steps)
         with np.errstate(over="ignore", invalid="ignore"):
             objective = self.objective()
         # A step may not blow the objective up: a gradient step too long for the curvature (a user's
         # learning_rate_L) gives finite but meaningless bases (an L of 1e216) long before NaN.
         problem = divergence(self.update_rule, objective_before, objective, DIVERGENCE_FACTOR)
         if problem is not None:
-            self.L_, self.psi_[group] = previous
+            self.L_ = previous[0]
+            self.psi_.update(previous[1])
             raise ValueError(problem)
-        return {
-            "objective": objective,
-            "objective_before": objective_before,
-            "delta_L": delta_L,
-            "delta_psi": delta_psi,
-        }
+        return {"objective": objective, "objective_before": objective_before, "delta_L": delta_L,
+                "delta_psi": delta_psi}
 
     def _regularisation(self) -> float:
         value = self.mu3 * float(np.sum(self.L_**2))

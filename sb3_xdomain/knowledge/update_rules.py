@@ -16,8 +16,10 @@ block's Hessian unless given. ``"exact"``: ê is quadratic in ``L`` for fixed ``
 each as a proximal step ``argmin ê + ρ ||X − X_prev||²_F`` with ``ρ = damping`` (docs/design.md §2 explains why
 the undamped solve collapses the basis).
 
-A rule is a function ``(kb, group, L, psi, update_L, update_psi) -> (L, psi)`` doing one (L, then Ψ_g) step on
-temporaries; a new rule is added to :data:`UPDATE_RULES`.
+A rule is a function ``(kb, group, L, psis, update_L, update_psi) -> (L, Ψ_g)`` doing one (L, then Ψ_g) step on
+temporaries (``psis``: every group's current Ψ, the L step uses them all); a new rule is added to
+:data:`UPDATE_RULES`. After a step of ``L``, :func:`basis_steps` also solves the Ψ of every other group again at the
+new ``L`` (a shared ``L`` moves every group's basis; docs/prior.md).
 """
 
 from __future__ import annotations
@@ -126,12 +128,13 @@ def auto_step(M: np.ndarray) -> float:
 
 
 def exact_step(
-    kb: KnowledgeState, group: str, L: np.ndarray, psi: np.ndarray, update_L: bool, update_psi: bool
+    kb: KnowledgeState, group: str, L: np.ndarray, psis: dict[str, np.ndarray], update_L: bool, update_psi: bool
 ) -> tuple[np.ndarray, np.ndarray]:
-    """One damped exact block solve of ``L``, then of ``Ψ_g`` at the new ``L``."""
+    """One damped exact block solve of ``L`` (at every group's Ψ in ``psis``), then of ``Ψ_g`` at the new ``L``."""
     d, k, d_g = kb.latent_dim_, kb.n_components, kb.param_dims_[group]
+    psi = psis[group]
     if update_L:
-        M, r = system_L(kb, {**kb.psi_, group: psi})
+        M, r = system_L(kb, psis)
         L = mat(solve_damped(M, r, vec(L), kb.damping, "L"), d, k)
     if update_psi:
         M, r = system_psi(kb, group, L)
@@ -140,10 +143,10 @@ def exact_step(
 
 
 def gradient_step(
-    kb: KnowledgeState, group: str, L: np.ndarray, psi: np.ndarray, update_L: bool, update_psi: bool
+    kb: KnowledgeState, group: str, L: np.ndarray, psis: dict[str, np.ndarray], update_L: bool, update_psi: bool
 ) -> tuple[np.ndarray, np.ndarray]:
-    """One gradient step of ``L`` (eq. 6), then of ``Ψ_g`` (eq. 7) at the new ``L``."""
-    psis = {**kb.psi_, group: psi}
+    """One gradient step of ``L`` (eq. 6, at every group's Ψ in ``psis``), then of ``Ψ_g`` (eq. 7) at the new ``L``."""
+    psi = psis[group]
     if update_L:
         M, _ = system_L(kb, psis)
         step = kb.learning_rate_L if kb.learning_rate_L is not None else auto_step(M)
@@ -155,24 +158,47 @@ def gradient_step(
     return L, psi
 
 
-UpdateRule = Callable[[KnowledgeState, str, np.ndarray, np.ndarray, bool, bool], tuple[np.ndarray, np.ndarray]]
+UpdateRule = Callable[[KnowledgeState, str, np.ndarray, dict[str, np.ndarray], bool, bool],
+                      tuple[np.ndarray, np.ndarray]]
 
 #: Rule name (the knowledge base's ``update_rule``) → one (L, Ψ_g) step.
 UPDATE_RULES: dict[str, UpdateRule] = {"exact": exact_step, "gradient": gradient_step}
 
 
 def basis_steps(
-    kb: KnowledgeState, group: str, L: np.ndarray, psi: np.ndarray, update_L: bool, update_psi: bool
-) -> tuple[np.ndarray, np.ndarray]:
-    """``n_gradient_steps`` steps of the knowledge base's rule on temporaries; raises on NaN/inf."""
+    kb: KnowledgeState, group: str, L: np.ndarray, psi: np.ndarray, update_L: bool, update_psi: bool,
+    refit_others: bool | None = None,
+) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """``n_gradient_steps`` steps of the knowledge base's rule on temporaries; raises on NaN/inf.
+
+    Each step updates ``L`` (if ``update_L``), then ``Ψ_g`` at the new ``L`` (if ``update_psi``) and, if ``L`` was
+    stepped and ``refit_others`` (default: ``update_psi``), the ``Ψ_h`` of every *other* group that has non-zero
+    codes (:func:`refit_groups`): ``L`` is shared, so a step taken for group g changes every ``B_h = Ψ_h L`` too,
+    and a group whose ``Ψ_h`` is not solved again keeps a basis its codes no longer fit (docs/prior.md, "Why a
+    prior could be catastrophic").
+
+    :return: the new ``L`` and the new projections, ``{group: Ψ}`` (``group`` always; the other groups when
+        refitted)
+    """
     rule = UPDATE_RULES[kb.update_rule]
+    psis = {**kb.psi_, group: psi}
+    refit_others = update_psi if refit_others is None else refit_others
+    others = refit_groups(kb, group) if update_L and refit_others and not kb.fixed_projection else []
     for _ in range(kb.n_gradient_steps):
-        L, psi = rule(kb, group, L, psi, update_L, update_psi)
-        if not (np.all(np.isfinite(L)) and np.all(np.isfinite(psi))):
+        L, psis[group] = rule(kb, group, L, psis, update_L, update_psi)
+        for other in others:
+            psis[other] = rule(kb, other, L, psis, False, True)[1]
+        if not (np.all(np.isfinite(L)) and all(np.all(np.isfinite(psis[g])) for g in (group, *others))):
             if kb.update_rule != "gradient" or (kb.learning_rate_L is None and kb.learning_rate_psi is None):
                 raise too_large(f"the {kb.update_rule} update of L/Ψ")
             raise ValueError(
                 f"the {kb.update_rule} update of L/Ψ diverged (NaN/inf); lower learning_rate_L / "
                 "learning_rate_psi or leave them None (automatic)"
             )
-    return L, psi
+    return L, {g: psis[g] for g in (group, *others)}
+
+
+def refit_groups(kb: KnowledgeState, group: str) -> list[str]:
+    """The groups other than ``group`` whose ``Ψ_h`` follows a step of ``L``: those with a non-zero code (a
+    group whose codes are all zero has a data term that does not depend on ``Ψ_h``, as in ``update_basis``)."""
+    return [other for other, stats in kb.statistics_.items() if other != group and stats.l1 > 0]
