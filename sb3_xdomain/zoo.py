@@ -177,36 +177,20 @@ def _sample(algorithm: str, trial: optuna.Trial) -> dict[str, Any]:
 
 
 def sample_pg_params(trial: optuna.Trial, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
-    """
-    Sampler for PG: the base learner's step and own settings, and the exploration noise
-    (:func:`sb3_xdomain.cdpgella.search_space.learner_dimensions`). ``n_actions``, ``n_envs`` and
-    ``additional_args`` (rl-zoo3's sampler signature) are unused.
-
-    :param trial: The Optuna trial.
-    :return: Constructor arguments.
-    """
+    """Sampler for PG (rl-zoo3's signature; only ``trial`` is used): the base learner's step and own settings and
+    the exploration noise (:func:`sb3_xdomain.cdpgella.search_space.learner_dimensions`), as constructor arguments."""
     return _sample("pg", trial)
 
 
 def sample_pgella_params(trial: optuna.Trial, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
-    """
-    Sampler for PG-ELLA: those of :func:`sample_pg_params` and the knowledge base's (k, μ1, the update rule, the
-    weighting of Γ_t and the parameters a revisited task is explored from).
-
-    :param trial: The Optuna trial.
-    :return: Constructor arguments.
-    """
+    """Sampler for PG-ELLA: those of :func:`sample_pg_params` and the knowledge base's (k, μ1, the update rule, the
+    weighting of Γ_t and the parameters a revisited task is explored from)."""
     return _sample("pgella", trial)
 
 
 def sample_cdpgella_params(trial: optuna.Trial, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
-    """
-    Sampler for Cross-Domain PG-ELLA: those of :func:`sample_pgella_params`, the number d of rows of the shared
-    repository L and how a new domain's Ψ_g starts.
-
-    :param trial: The Optuna trial.
-    :return: Constructor arguments.
-    """
+    """Sampler for Cross-Domain PG-ELLA: those of :func:`sample_pgella_params`, the number d of rows of the shared
+    repository L and how a new domain's Ψ_g starts."""
     return _sample("cdpgella", trial)
 
 
@@ -238,6 +222,7 @@ def register_algorithms() -> None:
 # ---------------------------------------------------------------------------------------------------- hyperparameters
 # Keys of a hyperparameter entry that rl-zoo3 reads itself (they are not constructor arguments).
 ZOO_KEYS = ("n_timesteps", "env_kwargs", "callback", "n_envs", "monitor_kwargs")
+EVALUATED_KEYS = ("policy_kwargs", "monitor_kwargs")  # what rl-zoo3 passes to eval() when it is a string
 # Keys rl-zoo3 understands but that would have no effect on what these algorithms learn: they sample every task's
 # own environment, not the stream's Gymnasium view, which these keys would wrap.
 UNSUPPORTED_KEYS = {
@@ -308,6 +293,14 @@ class ZooExperimentManager(ExperimentManager):
         if self.algo in self._ours:
             source = f"{self.config}{' or --hyperparams' if self.custom_hyperparams else ''} for {self.env_name.gym_id}"
             check_hyperparams(self.algo, hyperparams, source)
+            # rl-zoo3 eval()s these when they are strings: give it the data they stand for, or refuse them.
+            for key in EVALUATED_KEYS:
+                if isinstance(hyperparams.get(key), str):
+                    try:
+                        hyperparams[key] = literal_data(hyperparams[key])
+                    except ValueError as error:
+                        raise ZooConfigError(f"{key} in {source}: {error}. rl-zoo3 would run it as Python code; "
+                                             "write it as YAML data (a mapping) instead.") from error
         result = super()._preprocess_hyperparams(hyperparams)
         # rl-zoo3 2.9 binds eval_env_kwargs to the command line's env_kwargs before it reads the yaml's (the
         # `env_kwargs` key of rl-baselines3-zoo#504), so the evaluation env would be another task stream.
@@ -378,18 +371,22 @@ LogFolderLoader.add_constructor(f"{_PYTHON_TAG}object/apply:collections.OrderedD
 LogFolderLoader.add_constructor(f"{_PYTHON_TAG}tuple", lambda loader, node: tuple(loader.construct_sequence(node)))
 
 
-def _literal_call(text: str) -> bool:
-    # Whether a string that rl-zoo3 eval()s is a literal or dict(key=literal, ...): nothing it could run.
+def literal_data(text: str) -> Any:
+    """
+    What a string that rl-zoo3 would ``eval`` means as data only: a Python literal or ``dict(key=literal, ...)``.
+
+    :raises ValueError: For anything else (a name, a call, an attribute: code that ``eval`` would run).
+    """
     try:
         tree = ast.parse(text, mode="eval").body
         call = isinstance(tree, ast.Call) and isinstance(tree.func, ast.Name) and tree.func.id == "dict"
         if call and (tree.args or any(keyword.arg is None for keyword in tree.keywords)):
-            return False
-        for value in [keyword.value for keyword in tree.keywords] if call else [tree]:
-            ast.literal_eval(value)
-    except (SyntaxError, ValueError, TypeError):
-        return False
-    return True
+            raise ValueError("dict() takes only key=literal arguments here")
+        if call:
+            return {keyword.arg: ast.literal_eval(keyword.value) for keyword in tree.keywords}
+        return ast.literal_eval(tree)
+    except (SyntaxError, ValueError, TypeError, MemoryError, RecursionError) as error:
+        raise ValueError(f"{text!r} is not a literal or dict(key=literal, ...): {error}") from error
 
 
 def check_log_folder(stats_path: str, algo: str) -> None:
@@ -419,15 +416,17 @@ def check_log_folder(stats_path: str, algo: str) -> None:
                 f"the file ({error}). The zoo's enjoy accepts plain YAML and the tags rl-zoo3's train writes "
                 "(!!python/object/apply:collections.OrderedDict, !!python/tuple). Do not play this folder."
             ) from error
-        except yaml.YAMLError as error:
-            raise UnsafeLogFolderError(f"{path} is not valid YAML: {error}") from error
+        except (yaml.YAMLError, RecursionError) as error:  # RecursionError: nested deeper than Python recurses
+            raise UnsafeLogFolderError(f"{path} is not valid YAML: {error!r}") from error
         if name != "config.yml":
             continue
         if not isinstance(content, dict):
             raise UnsafeLogFolderError(f"{path} does not hold a mapping of hyperparameters, as rl-zoo3's train writes.")
-        if isinstance(content.get("normalize"), str) and not _literal_call(content["normalize"]):
-            raise UnsafeLogFolderError(f"{path}: normalize={content['normalize']!r} is code, which rl-zoo3 eval()s; a "
-                                       "literal or dict(key=literal, ...) is accepted.")
+        try:
+            _ = isinstance(content.get("normalize"), str) and literal_data(content["normalize"])
+        except ValueError:
+            raise UnsafeLogFolderError(f"{path}: normalize={content['normalize']!r} is code, which rl-zoo3 eval()s; "
+                                       "a literal or dict(key=literal, ...) is accepted.") from None
         refused = [key for key in UNSUPPORTED_KEYS if key in content] if algo in ZOO_ALGOS else []
         if refused:
             raise UnsafeLogFolderError(f"{path} sets {', '.join(refused)}, which the zoo's train refuses for {algo}: "

@@ -246,7 +246,7 @@ def test_only_bit_generators_are_called_by_name():
 def trained_model(tmp_path_factory) -> tuple[CrossDomainPGELLA, pathlib.Path]:
     model = CrossDomainPGELLA("LinearGaussianPolicy", make_suite_stream(tasks_per_domain=1), n_trajectories=4,
                               seed=0, sigma=LinearSchedule(1.0, 0.1, 0.5), learning_rate=LinearSchedule(0.3, 0.1, 1.0),
-                              initial_weights={"SM-0": np.zeros((1, 3))})
+                              initial_weights={"SM-0": np.zeros((1, 2))})  # (n_a, n_x) of SM
     model.learn(4 * 50 * 4)
     path = tmp_path_factory.mktemp("model") / "sb3.zip"
     BaseAlgorithm.save(model, path)  # SB3's own save, as release 0.1 wrote its files: cloudpickle

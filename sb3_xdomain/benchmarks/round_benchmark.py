@@ -5,6 +5,13 @@ Wall time of one full lifelong round on the paper's suite, split into its parts.
 (100 trajectories × 50 steps a round) and prints, per part of the round, the median time and its share:
 sampling the trajectories, the base learner (α_t, Γ_t) with their record in the knowledge base, the L/Ψ update
 and the Lasso re-encoding — the public methods :meth:`~sb3_xdomain.CrossDomainPGELLA.learn` calls.
+
+``python -m sb3_xdomain.benchmarks round --tasks 100 5000 [--rounds 60]`` measures instead how a whole round of
+``learn`` (its rollback snapshot, the callbacks and the logging included) scales with the tasks already learned:
+for each count T, a model meets T tasks of the six domains once (rounds of 2 trajectories), then the CPU time of
+each of ``--rounds`` rounds of ``--n-trajectories`` trajectories on learned tasks (the domains in turn, the same
+sequence for every T) is taken, side by side in one process, and compared by the median over cycles of one round
+of each domain (the domains' costs differ severalfold) and by the mean.
 """
 
 from __future__ import annotations
@@ -58,13 +65,83 @@ def run(
     return dict(timings)
 
 
+def run_task_scaling(
+    task_counts: list[int], rounds: int = 60, seed: int = 0, n_trajectories: int = 100
+) -> dict[int, list[float]]:
+    """
+    The CPU seconds of each of ``rounds`` rounds of ``learn`` once the model has learned T tasks, for each T.
+
+    :param task_counts: The numbers of tasks T (spread over the six domains, rounded up to a multiple of six).
+    :param rounds: Rounds timed per T (on tasks already learned, the same sequence of tasks for every T).
+    :param seed: Seed of the suite and the model.
+    :param n_trajectories: Trajectories of a timed round.
+    :return: T → the CPU seconds of each timed round.
+    """
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.logger import configure
+
+    from sb3_xdomain import CrossDomainPGELLA, make_suite_stream
+    from sb3_xdomain.envs import DOMAINS
+
+    class RoundClock(BaseCallback):
+        # CPU time at the start of each round: the differences are whole rounds, logging included.
+        def __init__(self) -> None:
+            super().__init__()
+            self.starts: list[float] = []
+
+        def _on_rollout_start(self) -> None:
+            self.starts.append(time.process_time())
+
+        def _on_step(self) -> bool:
+            return True
+
+    timings: dict[int, list[float]] = {}
+    for count in task_counts:
+        per_domain = -(-count // len(DOMAINS))
+        # Every task once, then the same timed sequence for every T: the domains in turn (their costs differ).
+        timed = [f"{DOMAINS[i % len(DOMAINS)]}-{(i // len(DOMAINS)) % per_domain}" for i in range(rounds + 1)]
+        order = [*range(per_domain * len(DOMAINS)), *timed]
+        stream = make_suite_stream(suite_seed=seed, tasks_per_domain=per_domain, order=order)
+        model = CrossDomainPGELLA("LinearGaussianPolicy", stream, n_trajectories=2, seed=seed)
+        model.set_logger(configure(None, []))
+        horizon = model.sampler(stream.tasks[0]).horizon
+        model.learn(len(stream.tasks) * 2 * horizon)  # every task met once
+        model.n_trajectories = n_trajectories
+        clock = RoundClock()
+        model.learn((rounds + 1) * n_trajectories * horizon, callback=clock, reset_num_timesteps=False)
+        ends = [*clock.starts[1:], time.process_time()]
+        timings[len(stream.tasks)] = [end - start for start, end in zip(clock.starts, ends, strict=True)][1:]
+    return timings
+
+
+def _print_task_scaling(timings: dict[int, list[float]], n_trajectories: int, n_domains: int = 6) -> None:
+    # The rounds visit the domains in turn, whose costs differ severalfold: the median of single rounds would fall
+    # between two domains' costs. A cycle (one round of each domain) is the unit compared: its median and the mean.
+    first: tuple[float, float] | None = None
+    print(f"CPU per round of learn ({n_trajectories} trajectories) by the number of tasks learned "
+          f"(median over cycles of one round of each of the {n_domains} domains, and the mean):")
+    print(f"{'tasks':>8}{'median ms':>12}{'mean ms':>10}{'x first (median)':>18}{'x first (mean)':>16}")
+    for count, values in timings.items():
+        cycles = len(values) // n_domains
+        per_cycle = np.reshape(values[: cycles * n_domains], (cycles, n_domains)).mean(axis=1)
+        median, mean = float(np.median(per_cycle)), float(np.mean(values))
+        first = (median, mean) if first is None else first
+        print(f"{count:>8}{1e3 * median:>12.2f}{1e3 * mean:>10.2f}{median / first[0]:>18.2f}{mean / first[1]:>16.2f}")
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--rounds", type=int, default=60)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--n-trajectories", type=int, default=100)
     parser.add_argument("--sharing", default="cross_domain", choices=["cross_domain", "per_domain", "none"])
+    parser.add_argument("--tasks", type=int, nargs="+", default=None,
+                        help="Time whole rounds of learn after this many tasks each (e.g. 100 5000) instead.")
     args = parser.parse_args(argv)
+    if args.tasks:
+        _print_task_scaling(run_task_scaling(args.tasks, args.rounds, args.seed, args.n_trajectories),
+                            args.n_trajectories)
+        return
     timings = run(args.rounds, args.seed, args.n_trajectories, args.sharing)
     update_parts = ("update L and Psi", "Lasso re-encoding")
     timings["knowledge-base update (all)"] = list(np.sum([timings[part] for part in update_parts], axis=0))

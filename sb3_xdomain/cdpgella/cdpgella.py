@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import warnings
 from collections import deque
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -21,6 +22,7 @@ from sb3_xdomain.cdpgella.environments import resolve_task_stream
 from sb3_xdomain.cdpgella.hyperparameters import (
     DEFAULT_BASE_LEARNER_KWARGS,
     FLAT_SETTINGS_OF_RELEASE_01,
+    check_seed_and_verbose,
     check_settings,
     take_deprecated_flat_names,
 )
@@ -35,7 +37,7 @@ from sb3_xdomain.common.sampling import TrajectorySampler
 from sb3_xdomain.common.task_stream import Task
 from sb3_xdomain.common.trajectories import Trajectories
 from sb3_xdomain.knowledge import LifelongKnowledge
-from sb3_xdomain.learners import make_base_learner, sampling_sigma
+from sb3_xdomain.learners import ARS, BASE_LEARNERS, make_base_learner, sampling_sigma
 
 SelfCrossDomainPGELLA = TypeVar("SelfCrossDomainPGELLA", bound="CrossDomainPGELLA")
 
@@ -75,9 +77,11 @@ class CrossDomainPGELLA(LifelongAlgorithm):
     :param sigma: Standard deviation σ of the Gaussian exploration (float or schedule).
     :param base_learner: ``"enac"`` (episodic Natural Actor-Critic, the paper's), ``"reinforce"``, ``"trnac"``
         (natural gradient with a KL trust region and a learned per-task σ, :class:`~sb3_xdomain.common.
-        natural_gradient.TrustRegionNAC`) or ``"ars"`` (augmented random search, :class:`~sb3_xdomain.common.
-        random_search.ARS`); see ``docs/base_learners.md``. The default, ARS, moved θ furthest per round of every
-        learner measured on held-apart suite seeds (1000–1004), alone and inside the lifelong algorithm.
+        natural_gradient.TrustRegionNAC`), ``"ars"`` (augmented random search, :class:`~sb3_xdomain.common.
+        random_search.ARS`) or ``"model"`` (the certainty-equivalent gain of a linear model fitted to the round,
+        :class:`~sb3_xdomain.learners.model_based.ModelBasedLearner`); see ``docs/base_learners.md``. The
+        default, ARS, moved θ furthest per round of every learner measured on held-apart suite seeds (1000–1004),
+        alone and inside the lifelong algorithm (the model-based learner came later, measured in that file).
     :param base_learner_kwargs: Constructor arguments of the base learner (e.g. ``dict(noise=0.2)`` for ARS,
         ``dict(max_kl=0.1)`` for ``"trnac"``, ``gamma``, ``hessian_weighting`` — the trajectory weight w(τ) of Γ_t,
         docs/design.md §1 — or ``hessian_ridge``), over :data:`~sb3_xdomain.cdpgella.hyperparameters.
@@ -148,23 +152,16 @@ class CrossDomainPGELLA(LifelongAlgorithm):
                 f"{type(self).__name__} always uses knowledge_sharing={self.default_knowledge_sharing!r}, not "
                 f"{knowledge_sharing!r}; use CrossDomainPGELLA otherwise."
             )
+        seed, verbose = check_seed_and_verbose(seed, verbose)
         if isinstance(env, str):
             env = gym.make(env)
         # The stream to learn from; a single env (bare or in a one-env DummyVecEnv) becomes a one-task stream around
         # it and keeps its own spaces, as with PPO (this also checks the spaces and refuses what cannot work).
         stream, own_task_spaces = resolve_task_stream(env, seed, type(self).__name__)
         super().__init__(
-            policy,
-            env,
-            learning_rate=learning_rate,
-            policy_kwargs=policy_kwargs,
-            stats_window_size=stats_window_size,
-            tensorboard_log=tensorboard_log,
-            verbose=verbose,
-            device=device,
-            seed=seed,
-            supported_action_spaces=(spaces.Box,),
-            support_multi_env=False,
+            policy, env, learning_rate=learning_rate, policy_kwargs=policy_kwargs, stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log, verbose=verbose, device=device, seed=seed,
+            supported_action_spaces=(spaces.Box,), support_multi_env=False,
         )
         self.n_trajectories = n_trajectories
         self.horizon = horizon
@@ -176,11 +173,13 @@ class CrossDomainPGELLA(LifelongAlgorithm):
                                    self.base_learner_kwargs)
         self.rollout_from = rollout_from
         self.new_task_start = new_task_start
-        self.initial_weights = {name: np.array(w, dtype=np.float64) for name, w in (initial_weights or {}).items()}
+        self.initial_weights = dict(initial_weights or {})  # as float64 matrices, once checked (check_settings)
         self.update_every = update_every
         self.reencode_every = reencode_every
         self.knowledge_sharing = knowledge_sharing or self.default_knowledge_sharing
+        self.task_stream = stream  # before the checks: the memory bounds and initial_weights' shapes read it
         check_settings(self)
+        self._warn_odd_pairs()
         # Learned or restored state (``load`` overwrites these before calling ``_setup_model``).
         self._rng: np.random.Generator | None = None
         self._task_info: dict[str, dict[str, Any]] = {}
@@ -190,8 +189,8 @@ class CrossDomainPGELLA(LifelongAlgorithm):
         self._last_round: dict[str, Any] = {}
         self._last_sample: RoundSample | None = None
         self._quiet_rounds = False
+        self._deferred_saves: list[tuple[Any, Any, Any]] | None = None  # saves called during a round of learn
         self._save_format_version = SAVE_FORMAT_VERSION
-        self.task_stream = stream
         self._own_task_spaces = own_task_spaces  # the model's spaces are its single task's own (saved: load needs it)
         if _init_setup_model:
             self._setup_model()
@@ -230,6 +229,22 @@ class CrossDomainPGELLA(LifelongAlgorithm):
             bind_to_stream(self._task_info, self.task_stream)
             if self._stream_state is not None:
                 self._restore_stream_state()
+
+    def _warn_odd_pairs(self) -> None:
+        if self._draws_pairs() and self.n_trajectories % 2:
+            warnings.warn(
+                f"ARS draws its trajectories in pairs (θ ± νδ_k): n_trajectories={self.n_trajectories} makes "
+                f"{self.n_trajectories // 2} directions, {self.trajectories_per_round()} trajectories a round, and "
+                "learn() counts the steps it takes. Pass an even n_trajectories to get what you ask for.",
+                stacklevel=3,
+            )
+
+    def _draws_pairs(self) -> bool:
+        return issubclass(BASE_LEARNERS[self.base_learner_name], ARS)
+
+    def trajectories_per_round(self) -> int:
+        """The trajectories a round draws: ``n_trajectories``, or with ARS the 2⌊N/2⌋ of its ⌊N/2⌋ directions."""
+        return 2 * (self.n_trajectories // 2) if self._draws_pairs() else self.n_trajectories
 
     def start_weights(self, task: Task) -> np.ndarray:
         """
@@ -365,6 +380,10 @@ class CrossDomainPGELLA(LifelongAlgorithm):
     def _all_or_nothing(self) -> Iterator[None]:
         # Each knowledge-base call is atomic; a step over several groups or tasks is made so too: if one of them
         # raises, the knowledge is put back as it was before the first (the pending lists are kept for a retry).
+        # Within a round of learn, the round's own snapshot puts back all of it already (one snapshot a round).
+        if getattr(self, "_deferred_saves", None) is not None:
+            yield
+            return
         snapshot = self.knowledge.snapshot()
         try:
             yield

@@ -10,10 +10,13 @@ signatures, so no table of names is typed out twice.
 
 from __future__ import annotations
 
+import inspect
 import math
 import numbers
 import warnings
 from typing import Any
+
+import numpy as np
 
 from sb3_xdomain.common.signatures import constructor_arguments
 from sb3_xdomain.knowledge import SHARING_MODES, KnowledgeBase
@@ -32,6 +35,11 @@ DEFAULT_BASE_LEARNER_KWARGS: dict[str, Any] = {"hessian_weighting": "fisher", "n
 FLAT_SETTINGS_OF_RELEASE_01 = ("n_components", "latent_dim", "mu1", "mu2", "mu3", "update_rule", "learning_rate_L",
                                "learning_rate_psi", "n_gradient_steps", "damping", "psi_init", "gamma",
                                "hessian_weighting", "hessian_ridge", "normalize_step")
+#: The most memory one setting may make a model need (a round's trajectories, the knowledge base's exact solve):
+#: a larger value is refused at construction and at load, with what it would need, not met by a MemoryError.
+MAX_SETTING_BYTES = 16 * 2**30
+#: Seeds go to ``random.seed``, ``np.random.seed`` and ``torch.manual_seed`` (SB3's ``set_random_seed``).
+MAX_SEED = 2**32 - 1
 #: Knowledge-base settings the algorithm sets itself (from ``knowledge_sharing``, ``new_task_start`` and ``seed``).
 DERIVED_KNOWLEDGE_BASE_SETTINGS = ("fixed_projection", "seed", "code_prior")
 
@@ -125,15 +133,139 @@ def check_positive(name: str, value: Any, allow_zero: bool = False) -> None:
         raise ValueError(f"{name} must be a finite number {bound} (or a schedule of such), not {value!r}.")
 
 
+def _gib(n_bytes: float) -> str:
+    return f"{n_bytes / 2**30:,.1f} GiB"
+
+
+def check_memory(name: str, value: Any, n_bytes: float, what: str) -> None:
+    """Refuse a setting whose memory need ``n_bytes`` (of ``what``) exceeds :data:`MAX_SETTING_BYTES`, saying so."""
+    if n_bytes > MAX_SETTING_BYTES:
+        raise ValueError(
+            f"{name}={value!r} would need {_gib(n_bytes)} for {what}, more than the {_gib(MAX_SETTING_BYTES)} a "
+            "setting may take (sb3_xdomain.cdpgella.hyperparameters.MAX_SETTING_BYTES): choose a smaller value."
+        )
+
+
+def _annotation(cls: type, name: str) -> str | None:
+    # The annotation of a constructor argument, up the classes whose __init__ hands **kwargs on.
+    for klass in cls.__mro__:
+        parameter = inspect.signature(klass.__init__).parameters.get(name) if "__init__" in vars(klass) else None
+        if parameter is not None:
+            return parameter.annotation if isinstance(parameter.annotation, str) else None
+    return None
+
+
+def _fits(value: Any, kinds: set[str]) -> bool:
+    if value is None:
+        return "None" in kinds
+    if isinstance(value, bool | np.bool_):
+        return "bool" in kinds
+    if isinstance(value, numbers.Integral):
+        return bool(kinds & {"int", "float"})
+    if isinstance(value, numbers.Real):
+        return "float" in kinds
+    return "str" in kinds and isinstance(value, str)
+
+
+def check_typed_kwargs(what: str, kwargs: dict[str, Any], cls: type) -> None:
+    """
+    Check each value of ``kwargs`` (constructor arguments of ``cls``) against the type its annotation names (int,
+    float, bool, str, None; other annotations are left to ``cls``), so that a wrong type is a ``ValueError`` naming
+    the argument and its value, not a ``TypeError`` from deep inside. The ranges are ``cls``'s own checks.
+    """
+    simple = {"int", "float", "bool", "str", "None"}
+    for name, value in kwargs.items():
+        annotation = _annotation(cls, name)
+        kinds = {part.strip() for part in annotation.split("|")} if annotation else set()
+        if not kinds or not kinds <= simple or _fits(value, kinds):
+            continue
+        allowed = " or ".join(sorted(kinds - {"None"}) + ["None"] * ("None" in kinds))
+        raise ValueError(f"{what}[{name!r}] must be {allowed}, not {value!r} ({type(value).__name__}).")
+
+
+def _stream_dims(model: Any) -> tuple[int, int, int]:
+    """The largest horizon, row width (state, action, reward, mask) and gain size n_a·n_x of the model's tasks."""
+    stream = getattr(model, "task_stream", None)
+    tasks = [] if stream is None else stream.tasks
+    horizons = [getattr(getattr(task.env, "spec", None), "max_episode_steps", None) or 1 for task in tasks]
+    widths = [task.observation_dim + task.action_dim + 2 for task in tasks]
+    gains = [task.action_dim * (task.observation_dim + 1) for task in tasks]
+    return max(horizons, default=1), max(widths, default=2), max(gains, default=1)
+
+
+def check_sizes(model: Any) -> None:
+    """The memory that ``n_trajectories``, ``horizon`` and ``n_components`` imply, bounded (:func:`check_memory`)."""
+    horizon, width, gain = _stream_dims(model)
+    horizon = model.horizon if model.horizon is not None else horizon
+    round_bytes = 8.0 * model.n_trajectories * horizon * width
+    what = "one round's trajectories (n_trajectories x horizon steps of float64 states, actions and rewards)"
+    check_memory("n_trajectories", model.n_trajectories, round_bytes, what)
+    if model.horizon is not None:
+        check_memory("horizon", model.horizon, round_bytes, what)
+    k = model.knowledge_base_kwargs.get("n_components", 2)
+    if model.knowledge_sharing != "none" and isinstance(k, numbers.Integral) and not isinstance(k, bool):
+        latent = model.knowledge_base_kwargs.get("latent_dim", 4) if model.knowledge_sharing == "cross_domain" else gain
+        d = latent if isinstance(latent, numbers.Integral) and not isinstance(latent, bool) else gain
+        exact = model.knowledge_base_kwargs.get("update_rule", "exact") == "exact"
+        n_bytes = 8.0 * (d * int(k)) ** 2 if exact else 8.0 * d * int(k)
+        check_memory("knowledge_base_kwargs['n_components']", k, n_bytes,
+                     "the exact L-solve's (d k) x (d k) system" if exact else "the repository L (d x k)")
+
+
+def check_initial_weights(model: Any) -> None:
+    """Each ``initial_weights`` entry as a finite float64 matrix, of its task's policy shape if the stream has it."""
+    weights = model.initial_weights
+    if not isinstance(weights, dict) or not all(isinstance(name, str) for name in weights):
+        raise ValueError(f"initial_weights must be a dict of task name -> matrix (n_a x n_x), not {weights!r}.")
+    stream = getattr(model, "task_stream", None)
+    use_bias = bool(model.policy_kwargs.get("use_bias", False))
+    checked = {}
+    for name, value in weights.items():
+        try:
+            matrix = np.array(value, dtype=np.float64)
+        except (TypeError, ValueError) as error:
+            raise ValueError(f"initial_weights[{name!r}] is not a matrix of numbers: {error}.") from error
+        if matrix.ndim != 2 or not np.all(np.isfinite(matrix)):
+            raise ValueError(f"initial_weights[{name!r}] must be a finite matrix (n_a x n_x), not {value!r}.")
+        task = next((task for task in (stream.tasks if stream is not None else []) if task.name == name), None)
+        shape = None if task is None else (task.action_dim, task.observation_dim + int(use_bias))
+        if shape is not None and matrix.shape != shape:
+            raise ValueError(f"initial_weights[{name!r}] has shape {matrix.shape}; the task's policy has shape "
+                             f"{shape} (n_actions, n_features).")
+        checked[name] = matrix
+    model.initial_weights = checked
+
+
+def check_seed_and_verbose(seed: Any, verbose: Any) -> tuple[int | None, int]:
+    """
+    ``seed`` (None or an integer in [0, :data:`MAX_SEED`]) and ``verbose`` (an integer >= 0) as ints: checked before
+    SB3's constructor, which compares ``verbose`` and seeds the stream's environments with ``seed``.
+    """
+    if seed is not None:
+        seed = check_integer("seed", seed, 0)
+        if seed > MAX_SEED:
+            raise ValueError(f"seed must be an integer in [0, {MAX_SEED}] (numpy's global seed), not {seed}.")
+    return seed, check_integer("verbose", verbose, 0)
+
+
+def check_sb3_arguments(model: Any) -> None:
+    """``seed``, ``verbose`` (:func:`check_seed_and_verbose`) and ``policy_kwargs['use_bias']`` (a bool)."""
+    model.seed, model.verbose = check_seed_and_verbose(model.seed, model.verbose)
+    use_bias = model.policy_kwargs.get("use_bias", False)
+    if not isinstance(use_bias, bool | np.bool_):
+        raise ValueError(f"policy_kwargs['use_bias'] must be True or False, not {use_bias!r}.")
+
+
 def check_settings(model: Any) -> None:
     """
     Check every setting of an algorithm object at construction and at load, before anything is learned; each
-    error names the argument, its value and what is allowed.
+    error names the argument, its value and what is allowed (and, for a size, the memory it would need).
     """
     _check_choice("base_learner", model.base_learner_name, tuple(sorted(BASE_LEARNERS)))
     _check_choice("rollout_from", model.rollout_from, ROLLOUT_FROM)
     _check_choice("new_task_start", model.new_task_start, NEW_TASK_STARTS)
     _check_choice("knowledge_sharing", model.knowledge_sharing, SHARING_MODES)
+    check_sb3_arguments(model)
     model.n_trajectories = check_integer("n_trajectories", model.n_trajectories, 2)
     if model.horizon is not None:
         model.horizon = check_integer("horizon", model.horizon, 1)
@@ -142,11 +274,15 @@ def check_settings(model: Any) -> None:
     check_positive("learning_rate", model.learning_rate)
     if not callable(model.sigma) and not isinstance(model.sigma, numbers.Real):
         raise ValueError(f"sigma must be one number (or a schedule), not {model.sigma!r}.")
-    check_positive("sigma", model.sigma, allow_zero=True)
+    check_positive("sigma", model.sigma)  # σ = 0 leaves Γ_t and the Gaussian's log-likelihood undefined
     unknown = set(model.knowledge_base_kwargs) - set(knowledge_base_settings())
     if unknown:
         raise ValueError(
             f"knowledge_base_kwargs has unknown key(s) {sorted(unknown)}; allowed: {list(knowledge_base_settings())}."
         )
+    check_typed_kwargs("knowledge_base_kwargs", model.knowledge_base_kwargs, KnowledgeBase)
+    check_typed_kwargs("base_learner_kwargs", model.base_learner_kwargs, BASE_LEARNERS[model.base_learner_name])
+    check_sizes(model)
+    check_initial_weights(model)
     # The knowledge base checks its own parameters; build a throwaway one so that they fail now, not in a round.
     KnowledgeBase(**model.knowledge_base_kwargs).set_params()

@@ -72,7 +72,7 @@ class LifelongAlgorithm(SB3Interface, BaseAlgorithm):
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "task_stream", "_samplers", "base_learner", "sigma_schedule",
-                "_quiet_rounds", "_last_sample"]
+                "_quiet_rounds", "_last_sample", "_deferred_saves"]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         # The knowledge (L, every Ψ_g, s_t, α_t, Γ_t, the statistics) is stored as state dicts of tensors, so that
@@ -199,40 +199,77 @@ class LifelongAlgorithm(SB3Interface, BaseAlgorithm):
         self._warn_partial_round(total_timesteps)
         callback.on_training_start(locals(), globals())
         while self.num_timesteps < total_timesteps:
+            progress = self._current_progress_remaining
             self._update_current_progress_remaining(self.num_timesteps, total_timesteps)
             callback.on_rollout_start()
             task = self.task_stream.next_task()
             self._take_successes(task)  # episodes run between rounds (evaluations) are not the round's
-            before = self._round_snapshot()
+            before = self._round_snapshot(task, progress)
+            self._deferred_saves = []  # what callbacks save during the round, written once it is complete
             try:
-                self._last_round = self.collect_round(task)
-                self._n_updates += 1
-                keep_going = self._step_callbacks(callback, task)
-                callback.on_rollout_end()
+                keep_going = self._learn_round(task, callback, log_interval)
+                saves, self._deferred_saves = self._deferred_saves, None
+                for arguments in saves:
+                    self.save(*arguments)
             except BaseException:
-                # A round completes or leaves no trace (the stream has handed the task out all the same).
+                # A round completes or leaves no trace (the stream has handed the task out all the same): the
+                # window covers all of it, R0, the logging, the callbacks and their saves included.
+                self._deferred_saves = None
                 self._restore_round(before)
                 raise
-            self._record_round(self._last_round)
-            if log_interval is not None and self._n_updates % log_interval == 0:
-                if self.ep_success_buffer:  # as SB3's on-policy algorithms log it
-                    self.logger.record("rollout/success_rate", safe_mean(list(self.ep_success_buffer)))
-                self.dump_logs()
             if not keep_going:
                 break
         callback.on_training_end()
         return self
 
-    #: What a round changes besides the knowledge (put back by :meth:`_restore_round` when a round fails).
-    _ROUND_STATE = ("_task_info", "_pending_basis_groups", "_pending_reencode", "ep_info_buffer", "ep_success_buffer",
+    def _learn_round(self, task: Task, callback: BaseCallback, log_interval: int | None) -> bool:
+        """
+        One round of :meth:`learn` on ``task``: the round, its callbacks, its log (R0 measured for it) and the
+        logger's dump. :meth:`learn` puts everything back if any of it raises.
+
+        :return: Whether the callbacks asked to go on.
+        """
+        self._last_round = self.collect_round(task)
+        self._n_updates += 1
+        keep_going = self._step_callbacks(callback, task)
+        callback.on_rollout_end()
+        self._record_round(self._last_round)
+        if log_interval is not None and self._n_updates % log_interval == 0:
+            if self.ep_success_buffer:  # as SB3's on-policy algorithms log it
+                self.logger.record("rollout/success_rate", safe_mean(list(self.ep_success_buffer)))
+            self.dump_logs()
+        return keep_going
+
+    #: What a round changes besides the knowledge and the round's task record (put back by :meth:`_restore_round`
+    #: when a round fails). Each is small: counters, the pending lists (a group or task once), SB3's bounded
+    #: episode buffers (a round only appends to them) and the last round (replaced, not changed).
+    _ROUND_STATE = ("_pending_basis_groups", "_pending_reencode", "ep_info_buffer", "ep_success_buffer",
                     "num_timesteps", "_n_updates", "_last_round", "_last_sample")
 
-    def _round_snapshot(self) -> dict[str, Any]:
-        # Taken every round, so as cheap as it can be: a round only appends to the episode buffers and replaces
-        # the last sample (shallow copies suffice); the task records are changed in place (a deep copy, small).
-        shallow = ("ep_info_buffer", "ep_success_buffer", "_last_sample")
-        state = {name: copy.copy(getattr(self, name)) if name in shallow else copy.deepcopy(getattr(self, name))
-                 for name in self._ROUND_STATE}
+    def _round_snapshot(self, task: Task, progress: float) -> dict[str, Any]:
+        """
+        What :meth:`_restore_round` needs to undo a round on ``task``, at a cost that does not grow with the tasks
+        learned: a round changes, adds or drops only its own task's record and R0 (the other records and the
+        zero-policy returns stay as they are), so only those are copied, and the dicts holding them are kept by
+        reference (a callback that replaces one, as ``set_parameters`` does, is undone by putting the old one back).
+
+        :param task: The round's task.
+        :param progress: ``_current_progress_remaining`` before the round.
+        """
+        state = {name: copy.copy(getattr(self, name)) for name in self._ROUND_STATE}
+        records = self._task_info
+        state["task_records"] = (records, task.name, copy.deepcopy(records.get(task.name)))
+        present = "_zero_policy_returns" in self.__dict__
+        zero_returns = self.__dict__.get("_zero_policy_returns")
+        had_zero = zero_returns is not None and task.name in zero_returns
+        state["zero_returns"] = (present, zero_returns, had_zero, zero_returns[task.name] if had_zero else None)
+        state["progress"] = progress
+        state["sigma"] = self.policy.current_sigma
+        state["learner"] = {name: getattr(self.base_learner, name) for name in ("learning_rate", "sigma_reference")
+                            if hasattr(self.base_learner, name)}
+        logger = getattr(self, "_logger", None)
+        state["logger"] = None if logger is None else (
+            logger, dict(logger.name_to_value), dict(logger.name_to_count), dict(logger.name_to_excluded))
         state["rng"] = copy.deepcopy(self._rng.bit_generator.state)
         state["knowledge"] = self.knowledge.snapshot()
         return state
@@ -240,6 +277,32 @@ class LifelongAlgorithm(SB3Interface, BaseAlgorithm):
     def _restore_round(self, state: dict[str, Any]) -> None:
         for name in self._ROUND_STATE:
             setattr(self, name, state[name])
+        records, name, record = state["task_records"]
+        self._task_info = records
+        if record is None:
+            records.pop(name, None)
+        else:
+            records[name] = record
+        present, zero_returns, had_zero, zero = state["zero_returns"]
+        if not present:
+            self.__dict__.pop("_zero_policy_returns", None)
+        else:
+            self._zero_policy_returns = zero_returns
+        if zero_returns is not None and had_zero:
+            zero_returns[name] = zero
+        elif zero_returns is not None:
+            zero_returns.pop(name, None)
+        self._current_progress_remaining = state["progress"]
+        self.policy.current_sigma = state["sigma"]
+        for attribute, value in state["learner"].items():
+            setattr(self.base_learner, attribute, value)
+        if state["logger"] is not None:
+            logger, values, counts, excluded = state["logger"]
+            self._logger = logger
+            for target, saved in ((logger.name_to_value, values), (logger.name_to_count, counts),
+                                  (logger.name_to_excluded, excluded)):
+                target.clear()
+                target.update(saved)
         self._rng.bit_generator.state = state["rng"]
         self.knowledge.restore(state["knowledge"])
 
@@ -256,6 +319,7 @@ class LifelongAlgorithm(SB3Interface, BaseAlgorithm):
         trajectories = self._last_sample.trajectories
         valid = trajectories.valid
         lengths = valid.sum(axis=1)
+        returns = trajectories.returns  # a property that sums the rewards: once, not once per trajectory
         successes = self._take_successes(task)
         if len(successes) != len(lengths):  # a sampler that records none (the batched domains give none)
             successes = [None] * len(lengths)
@@ -272,7 +336,7 @@ class LifelongAlgorithm(SB3Interface, BaseAlgorithm):
             dones = running & (lengths == step + 1)
             infos: list[dict[str, Any]] = [{} for _ in range(len(dones))]
             for i in np.flatnonzero(dones):
-                infos[i] = {"episode": {"r": float(trajectories.returns[i]), "l": int(lengths[i]), "t": elapsed},
+                infos[i] = {"episode": {"r": float(returns[i]), "l": int(lengths[i]), "t": elapsed},
                             "task": task.name, "TimeLimit.truncated": bool(lengths[i] == valid.shape[1])}
                 if successes[i] is not None:
                     infos[i]["is_success"] = successes[i]
@@ -288,15 +352,20 @@ class LifelongAlgorithm(SB3Interface, BaseAlgorithm):
         take = getattr(self.sampler(task), "take_successes", None)
         return [] if take is None else list(take())
 
+    def trajectories_per_round(self) -> int:
+        """The trajectories a round draws (and so counts in ``num_timesteps``): ``n_trajectories`` by default."""
+        return self.n_trajectories
+
     def _warn_partial_round(self, total_timesteps: int) -> None:
         assert self.task_stream is not None
-        round_steps = self.n_trajectories * self.sampler(self.task_stream.tasks[0]).horizon
+        # What a round takes, not what n_trajectories says: ARS draws pairs, so an odd N takes N - 1 trajectories.
+        round_steps = self.trajectories_per_round() * self.sampler(self.task_stream.tasks[0]).horizon
         remaining = total_timesteps - self.num_timesteps
         if remaining > 0 and remaining % round_steps:
             rounds = -(-remaining // round_steps)
             warnings.warn(
-                f"learn() runs whole rounds of n_trajectories x horizon = {round_steps} steps: "
-                f"{remaining} steps make {rounds} round(s), {rounds * round_steps} steps.", stacklevel=3
+                f"learn() runs whole rounds of {self.trajectories_per_round()} trajectories x horizon = {round_steps} "
+                f"steps: {remaining} steps make {rounds} round(s), {rounds * round_steps} steps.", stacklevel=3
             )
 
     def _record_round(self, info: dict[str, Any]) -> None:
@@ -482,9 +551,18 @@ class LifelongAlgorithm(SB3Interface, BaseAlgorithm):
         destination and moved into place only once complete, so a save that fails half-way leaves a previous
         file whole.
 
+        Called during a round of :meth:`learn` (by SB3's ``CheckpointCallback`` or ``EvalCallback`` in ``on_step``,
+        before the round's L/Ψ update), it writes the file once the round is complete: a file always holds a state
+        between rounds, from which a resumed run continues exactly as the uninterrupted one. (A checkpoint's name
+        counts the steps at the call; the file holds the round's end.)
+
         :raises SerializationError: For a setting that cannot be saved as data (e.g. ``sigma`` given as a lambda:
             use a float or an SB3 schedule); nothing is written.
         """
+        deferred = getattr(self, "_deferred_saves", None)
+        if deferred is not None:
+            deferred.append((path, exclude, include))
+            return
         self._stream_state = None if self.task_stream is None else self.task_stream.get_state()
         save_model(self, path, exclude, include)
 

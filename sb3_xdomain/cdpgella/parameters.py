@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import copy
 import io
+import math
 import pathlib
 from collections.abc import Mapping
 from typing import Any
@@ -117,6 +118,9 @@ def set_parameters(
         if policy_state is not None and not (nested and not policy_state):  # format 2 saved an empty policy
             _add_missing_records(model, policy_state)
             model.policy.load_state_dict(policy_state, strict=exact_match)
+            sigma = model.policy.current_sigma
+            if not (math.isfinite(sigma) and sigma >= 0):  # what predict's noise is scaled by
+                raise ValueError(f"The policy's current_sigma must be a finite number >= 0, not {sigma!r}.")
     except BaseException:
         model.knowledge.restore(saved[0])
         model._task_info, model._pending_reencode, model._pending_basis_groups = saved[1], saved[2], saved[3]

@@ -24,13 +24,23 @@ from stable_baselines3.common.type_aliases import GymEnv
 from stable_baselines3.common.utils import check_for_correct_spaces, get_device
 from stable_baselines3.common.vec_env.patch_gym import _convert_space
 
-from sb3_xdomain.cdpgella.hyperparameters import check_settings
-from sb3_xdomain.common.serialization import UnsafeModelFileError, read_model_zip, write_model_zip
+from sb3_xdomain.cdpgella.hyperparameters import FLAT_SETTINGS_OF_RELEASE_01, check_settings
+from sb3_xdomain.common.serialization import (
+    CorruptModelFileError,
+    UnsafeModelFileError,
+    read_model_zip,
+    write_model_zip,
+)
 
 #: Marks a zip written by this package, so that ``load`` can tell a foreign file apart (bump on format changes).
 SAVE_FORMAT_VERSION = 2
 
 Path = str | pathlib.Path | io.BufferedIOBase
+#: Attributes a saved model holds that a model built with ``_init_setup_model=False`` and no env lacks: the spaces and
+#: ``n_envs`` (set from an env), ``lr_schedule`` (set by the setup), R0 (measured on first use) and the flat settings
+#: of release 0.1 (moved into the two kwargs dicts by the setup).
+SAVED_LATE_ATTRIBUTES = ("observation_space", "action_space", "n_envs", "lr_schedule", "_zero_policy_returns",
+                         *FLAT_SETTINGS_OF_RELEASE_01)
 
 
 def save_model(model: Any, path: Path, exclude: Any = None, include: Any = None) -> None:
@@ -65,6 +75,10 @@ def _plain_data(path: Path) -> dict[str, Any]:
     return data if isinstance(data, dict) else {}
 
 
+def _label(path: Path) -> str:
+    return str(getattr(path, "name", f"<{type(path).__name__}>")) if isinstance(path, io.IOBase) else str(path)
+
+
 def _check_kind(cls: type, data: dict[str, Any], path: Path) -> None:
     if not data or data.get("_save_format_version") is None or "knowledge_sharing" not in data:
         raise ValueError(
@@ -77,6 +91,24 @@ def _check_kind(cls: type, data: dict[str, Any], path: Path) -> None:
             f"{path!r} holds a model with knowledge_sharing={data['knowledge_sharing']!r}; {cls.__name__} "
             f"expects {expected!r}. Load it with CrossDomainPGELLA.load (or the class that saved it)."
         )
+
+
+def check_declared_attributes(model: Any, data: dict[str, Any], label: str) -> None:
+    """
+    Refuse ``data`` entries that are not attributes of the model's class: ``load`` sets each entry as an instance
+    attribute, so an entry named ``save`` or ``predict`` would shadow the method (a ``save`` that writes nothing).
+    The declared attributes are those of a freshly built ``model`` and :data:`SAVED_LATE_ATTRIBUTES`.
+
+    :raises CorruptModelFileError: Naming the entries that are not declared.
+    """
+    declared = set(model.__dict__).union(SAVED_LATE_ATTRIBUTES)
+    unknown = sorted(key for key in data if key not in declared)
+    if unknown:
+        shadowed = [key for key in unknown if hasattr(type(model), key)]
+        detail = f"its data has entries {unknown} that are not attributes of {type(model).__name__}"
+        if shadowed:
+            detail += f" ({shadowed} would replace the class's own methods or properties)"
+        raise CorruptModelFileError(label, detail)
 
 
 def load_model(
@@ -117,13 +149,17 @@ def load_model(
             data["_last_obs"] = None
         data["n_envs"] = env.num_envs
     model = cls(policy=data["policy_class"], env=env, device=device, _init_setup_model=False)
+    # What save never writes (the env, the logger, a round's pending saves, ...) is rebuilt, never read from a file.
+    excluded = set(model._excluded_save_params())
+    data = {key: value for key, value in data.items() if key not in excluded}
+    check_declared_attributes(model, data, _label(path))
     model.__dict__.update(data)
     model.__dict__.update(kwargs)
     try:
         check_settings(model)
         model._setup_model()
         model.set_parameters(params, exact_match=True, device=get_device(device))
-    except (ValueError, KeyError, TypeError) as error:
+    except (ValueError, KeyError, TypeError, RecursionError) as error:  # RecursionError: a state nested too deep
         raise ValueError(
             f"{path!r} holds a {cls.__name__} whose settings or knowledge fail the checks: {error}"
         ) from error

@@ -73,8 +73,8 @@ def tensor_json(tensor: Any, what: str) -> Any:
         raise ValueError(f"{what} is not a uint8 tensor of JSON text (from get_parameters).")
     try:
         return json.loads(bytes(tensor.cpu().numpy().tobytes()).decode())
-    except (UnicodeDecodeError, json.JSONDecodeError) as error:
-        raise ValueError(f"{what} is not a uint8 tensor of JSON text (from get_parameters): {error}") from error
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as error:  # RecursionError: nested too deep
+        raise ValueError(f"{what} is not a uint8 tensor of JSON text (from get_parameters): {error!r}") from error
 
 
 def flatten_state(state: Mapping[str, Any]) -> dict[str, th.Tensor]:

@@ -40,6 +40,13 @@ _BIT_GENERATORS = frozenset({"PCG64", "PCG64DXSM", "MT19937", "Philox", "SFC64"}
 _SCHEDULES = {FloatSchedule: ("float", ("value_schedule",)), ConstantSchedule: ("constant", ("val",)),
               LinearSchedule: ("linear", ("start", "end", "end_fraction"))}
 _SCHEDULE_KINDS = {kind: (cls, fields) for cls, (kind, fields) in _SCHEDULES.items()}
+#: Reading a file is bounded before anything is inflated: the ``data`` entry (settings, task records, buffers: kilobytes
+#: to a few megabytes for any real model) may hold at most MAX_DATA_BYTES, and an entry above MAX_PLAIN_ENTRY_BYTES may
+#: inflate at most MAX_INFLATION times its stored size (this package writes its entries stored, uncompressed; a
+#: deflate bomb inflates a thousandfold). Deeper JSON than Python's recursion limit is reported as corrupt.
+MAX_DATA_BYTES = 256 * 2**20
+MAX_PLAIN_ENTRY_BYTES = 64 * 2**20
+MAX_INFLATION = 100
 STALE_AFTER_S = 3600.0  # age (s) after which a temporary is abandoned even if its writer lives (big saves are slow)
 # A writer's pid says whether it lives only in its own host and pid namespace (the folder may be shared): tag both.
 _PID_NAMESPACE = os.stat("/proc/self/ns/pid").st_ino if os.path.exists("/proc/self/ns/pid") else 0
@@ -215,9 +222,33 @@ def _open_for_reading(path_or_file: PathOrFile) -> tuple[str, IO[bytes], bool]:
     raise FileNotFoundError(errno.ENOENT, f"No saved model at {given!r} (tried {' and '.join(candidates)})", given)
 
 
+def read_bounded(archive: zipfile.ZipFile, name: str, label: str, limit: int | None = None) -> bytes:
+    """
+    An entry of a model zip, read only if what it declares is within bounds (:data:`MAX_DATA_BYTES` and the others),
+    and never more than it declares.
+
+    :raises CorruptModelFileError: For an entry over its bound, naming it and the sizes.
+    """
+    info = archive.getinfo(name)
+    bound = info.file_size if limit is None else min(info.file_size, limit)
+    if limit is not None and info.file_size > limit:
+        problem = f"its entry {name!r} declares {info.file_size:,} bytes, more than the {limit:,} it may hold"
+    elif info.file_size > MAX_PLAIN_ENTRY_BYTES and info.file_size > MAX_INFLATION * max(info.compress_size, 1):
+        problem = (f"its entry {name!r} would inflate {info.compress_size:,} stored bytes into {info.file_size:,} "
+                   f"(more than {MAX_INFLATION}x: a decompression bomb)")
+    else:
+        with archive.open(info) as entry:
+            raw = entry.read(bound + 1)
+        if len(raw) <= bound:
+            return raw
+        problem = f"its entry {name!r} holds more than the {bound:,} bytes it declares"
+    raise CorruptModelFileError(label, problem)
+
+
 def _read_data(archive: zipfile.ZipFile, label: str, custom_objects: dict[str, Any] | None, classes: Classes,
                allow_pickle_code_execution: bool) -> dict[str, Any]:
-    text = archive.read("data").decode("utf-8") if "data" in archive.namelist() else "null"
+    names = archive.namelist()
+    text = read_bounded(archive, "data", label, MAX_DATA_BYTES).decode("utf-8") if "data" in names else "null"
     parsed = json.loads(text)
     if not isinstance(parsed, dict):
         raise CorruptModelFileError(label, "it has no 'data' entry holding a JSON object")
@@ -246,7 +277,7 @@ def _read_data(archive: zipfile.ZipFile, label: str, custom_objects: dict[str, A
 def _read_tensors(archive: zipfile.ZipFile, label: str, device: th.device) -> tuple[dict[str, Any], Any]:
     params: dict[str, Any] = {}
     for entry in (name for name in archive.namelist() if os.path.splitext(name)[1] == ".pth"):
-        raw = archive.read(entry)
+        raw = read_bounded(archive, entry, label)
         try:  # weights_only always: a .pth is a pickle too, and only tensors and plain containers may come out of it
             params[os.path.splitext(entry)[0]] = th.load(io.BytesIO(raw), map_location=device, weights_only=True)
         except pickle.UnpicklingError as error:
@@ -291,7 +322,7 @@ def read_model_zip(path_or_file: PathOrFile, *, load_data: bool = True, custom_o
             params, pytorch_variables = _read_tensors(archive, label, device)
     # What zipfile, zlib, json and torch raise on a damaged file (NotImplementedError: an unknown compression).
     except (zipfile.BadZipFile, zlib.error, EOFError, NotImplementedError, RuntimeError, UnicodeDecodeError,
-            json.JSONDecodeError) as error:
+            json.JSONDecodeError) as error:  # RuntimeError includes RecursionError: JSON nested too deep
         # SB3's wording for a file that is no zip at all, kept so that its users' checks still match.
         detail = f"it wasn't a zip-file: {error}" if isinstance(error, zipfile.BadZipFile) else None
         raise CorruptModelFileError(label, detail or f"{type(error).__name__}: {error}") from error
@@ -311,17 +342,21 @@ def _pid_alive(pid: int) -> bool:
     return True
 
 
-def remove_stale_temporaries(destination: str | os.PathLike, stale_after: float = STALE_AFTER_S) -> list[pathlib.Path]:
+def remove_stale_temporaries(destination: str | os.PathLike, stale_after: float = STALE_AFTER_S,
+                             every_destination: bool = False) -> list[pathlib.Path]:
     """
     Remove the temporaries that killed saves of ``destination`` left next to it: those whose writer (its host and
     pid are in the name) is dead, and any older than ``stale_after``. A concurrent save's temporary is left alone.
 
     :param destination: The model file.
     :param stale_after: Age (s) after which any temporary of ``destination`` counts as abandoned.
+    :param every_destination: Also those of the other files of the folder (a checkpoint callback never saves to
+        the same name twice, so a killed save's temporary would otherwise stay for good).
     :return: The files removed.
     """
     destination = pathlib.Path(destination)
-    pattern = re.compile(rf"\.{re.escape(destination.name)}\.([0-9a-f]{{8}})-(\d+)\.[a-z0-9_]+\.tmp")
+    name = ".+" if every_destination else re.escape(destination.name)
+    pattern = re.compile(rf"\.{name}\.([0-9a-f]{{8}})-(\d+)\.[a-z0-9_]+\.tmp")
     removed, now = [], time.time()
     with contextlib.suppress(FileNotFoundError), os.scandir(destination.parent) as entries:
         for entry in entries:
@@ -362,7 +397,7 @@ def write_model_zip(path_or_file: PathOrFile, data: dict[str, Any] | None, param
     Write a model zip in SB3's layout (``data``, ``*.pth``, ``_stable_baselines3_version``, ``system_info.txt``) with
     :func:`encode_value`. A path is written into ``.<name>.<host>-<pid>.<random>.tmp`` next to it, then moved into
     place, so that a failed or killed save leaves a previous file whole (and :func:`remove_stale_temporaries` its
-    temporary at the next save). The file's permissions follow the umask.
+    temporary at the next save into the folder). The file's permissions follow the umask.
 
     :param path_or_file: A binary file, or a path (``.zip`` is appended when it has no suffix, as in SB3).
     :param data: The class parameters (str keys), or ``None`` for no ``data`` entry.
@@ -383,7 +418,7 @@ def write_model_zip(path_or_file: PathOrFile, data: dict[str, Any] | None, param
     destination = pathlib.Path(path_or_file)
     destination = destination if destination.suffix else destination.with_name(destination.name + ".zip")
     destination.parent.mkdir(parents=True, exist_ok=True)
-    remove_stale_temporaries(destination)
+    remove_stale_temporaries(destination, every_destination=True)
     prefix = f".{destination.name}.{_HOST_TAG}-{os.getpid()}."
     handle, temporary = tempfile.mkstemp(prefix=prefix, suffix=".tmp", dir=destination.parent)
     try:

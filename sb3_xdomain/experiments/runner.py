@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import os
 import pathlib
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
@@ -18,15 +19,40 @@ from typing import Any
 from tqdm.auto import tqdm
 
 BACKENDS = ("loky", "dask")
+#: The destinations of the commands' output folders, made absolute once parsed (:func:`add_runner_arguments`).
+OUTPUT_DESTINATIONS = ("out",)
 
 
 def add_runner_arguments(parser: argparse.ArgumentParser, jobs_help: str = "Worker processes.") -> None:
-    """Add ``--jobs``, ``--backend`` and ``--scheduler`` to an experiment's command line."""
+    """
+    Add ``--jobs``, ``--backend`` and ``--scheduler`` to an experiment's command line, and make its ``--out``
+    absolute once parsed (whether it is added before or after these): the jobs name the files they write from it,
+    and a Dask worker would read a relative path from its own working directory, so the client would not find what
+    the workers wrote.
+    """
     parser.add_argument("--jobs", type=int, default=1, help=jobs_help)
     parser.add_argument("--backend", choices=BACKENDS, default="loky",
                         help="Where jobs run: local processes (loky) or a Dask cluster (dask, with --scheduler).")
     parser.add_argument("--scheduler", default=None,
                         help="Address of the Dask scheduler (e.g. tcp://10.0.0.5:8786) for --backend dask.")
+    parse_known_args = parser.parse_known_args
+
+    # argparse has no hook after parsing; parse_args and parse_known_args both end in parse_known_args.
+    def parse_with_absolute_outputs(*args: Any, **kwargs: Any) -> tuple[argparse.Namespace, list[str]]:
+        namespace, rest = parse_known_args(*args, **kwargs)
+        absolute_outputs(namespace)
+        return namespace, rest
+
+    parser.parse_known_args = parse_with_absolute_outputs  # type: ignore[method-assign]
+
+
+def absolute_outputs(namespace: argparse.Namespace) -> argparse.Namespace:
+    """Make the output folders of parsed arguments (:data:`OUTPUT_DESTINATIONS`) absolute, keeping their type."""
+    for name in OUTPUT_DESTINATIONS:
+        value = getattr(namespace, name, None)
+        if isinstance(value, str | os.PathLike) and not os.path.isabs(value):
+            setattr(namespace, name, type(value)(os.path.abspath(value)))
+    return namespace
 
 
 def limit_threads() -> None:
