@@ -51,6 +51,7 @@ _LEARNER_OWN: dict[str, tuple[Dimension, ...]] = {
     "enac": (Dimension("normalize_step", "categorical", choices=(False, True)),),
     "reinforce": (Dimension("normalize_step", "categorical", choices=(False, True)),),
     "trnac": (Dimension("max_kl", "float", 1e-3, 0.5, log=True),),
+    "model": (Dimension("step_fraction", "float", 0.2, 1.0), Dimension("locality", "float", 0.25, 4.0, log=True)),
 }
 _PGELLA = (
     Dimension("n_components", "int", 1, 8),

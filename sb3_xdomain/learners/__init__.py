@@ -12,6 +12,7 @@ from typing import Any
 from sb3_xdomain.common.trajectories import Trajectories
 from sb3_xdomain.learners.base import HESSIAN_WEIGHTINGS, BaseLearner, PolicyGradientResult
 from sb3_xdomain.learners.gradient import ENAC, Reinforce
+from sb3_xdomain.learners.model_based import ModelBasedLearner
 from sb3_xdomain.learners.natural_gradient import TrustRegionNAC, sampling_sigma
 from sb3_xdomain.learners.random_search import ARS, PerturbedTrajectories
 
@@ -21,6 +22,7 @@ BASE_LEARNERS: dict[str, type[BaseLearner]] = {
     "reinforce": Reinforce,
     "trnac": TrustRegionNAC,
     "ars": ARS,
+    "model": ModelBasedLearner,
 }
 
 
@@ -63,6 +65,7 @@ __all__ = [
     "ENAC",
     "HESSIAN_WEIGHTINGS",
     "BaseLearner",
+    "ModelBasedLearner",
     "PerturbedTrajectories",
     "PolicyGradientResult",
     "Reinforce",

@@ -1,0 +1,375 @@
+"""A model-based base learner: certainty-equivalent control of a linear model fitted to the round's own batch.
+
+From one batch of a task (N trajectories of M steps) it fits (:mod:`sb3_xdomain.learners.system_id`)
+
+    x_{m+1} ≈ A x_m + B ā_m + c,  ā = clip(a, −b, b)   (the dynamics, weighted least squares, b estimated)
+    −r_m   ≈ q(z_m) = k + z_mᵀ H z_m,  z = [x; ā]       (the cost, a local quadratic, H made PSD)
+
+and returns as α_t the stationary linear gain that is optimal for this model (certainty equivalence): the LQR gain
+of ``(A, B, H)`` (``scipy.linalg.solve_discrete_are``) refined by L-BFGS on the model's own finite-horizon cost
+
+    J(Θ) = mean_i Σ_{m<M} γ^m q(x̂_m, ū_m),  ū_m = clip(Θ x̂_m, −b, b),  x̂_0 = x_{i,0},  x̂_{m+1} = A x̂_m + B ū_m + c,
+
+over the batch's empirical start states and its horizon M (differentiated with torch). Γ_t is the
+Hessian ``∇²J`` at α_t, symmetrised and floored to positive definite. Mania, Tu & Recht (NeurIPS 2019, "Certainty
+equivalence is efficient for linear quadratic control") show why this uses few samples on linear tasks: the
+sub-optimality of the CE controller is quadratic in the model error. The derivation, the choices and when it fails
+(strongly nonlinear tasks, costs far from quadratic) are in ``docs/base_learners.md``.
+
+The policy features may carry constant columns (the policy's bias feature, a 1 on every step, with ``use_bias``):
+they are not states. They are detected on the batch (a column with one value on every valid step) and enter the
+model as part of the offset ``c``; their gain entries act as a constant action and are optimised by J like the rest.
+Nothing here reads the environment: only the batch's observations, actions (as sampled, before any clipping by the
+environment: the saturation is estimated from the fit) and rewards.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
+from typing import Any, ClassVar
+
+import numpy as np
+import scipy.linalg
+import scipy.optimize
+import torch as th
+
+from sb3_xdomain.common.trajectories import Trajectories
+from sb3_xdomain.learners.base import BaseLearner, PolicyGradientResult
+from sb3_xdomain.learners.system_id import ModelFitError, TaskModel, fit_model
+
+
+@contextmanager
+def single_thread() -> Iterator[None]:
+    """Torch on one thread: its ops here are on matrices of a few rows, where threads only contend."""
+    threads = th.get_num_threads()
+    th.set_num_threads(1)
+    try:
+        yield
+    finally:
+        th.set_num_threads(threads)
+
+
+def model_cost(model: TaskModel, theta: th.Tensor) -> th.Tensor:
+    """``J(Θ)``: the model's mean finite-horizon cost of the gain ``Θ`` (a torch scalar, differentiable).
+
+    The model is affine and the cost quadratic, so the mean over the start states needs only their first two
+    moments, propagated exactly: ``μ' = C μ + d``, ``S' = C S Cᵀ + C μ dᵀ + d μᵀ Cᵀ + d dᵀ`` with the closed loop
+    ``C = A + B K``, ``d = c + B k`` (``K`` the gain on the states, ``k`` the action of the constant features).
+
+    With an estimated action saturation (:func:`~sb3_xdomain.learners.system_id.estimate_action_bound`) the
+    actions are clipped, which the moments cannot follow: then ``J`` is simulated from the model's kept start states.
+
+    :param model: the fitted model
+    :param theta: the gain on the policy features, row-major ``(n_a · n_x,)`` or ``(n_a, n_x)``
+    """
+    a, b = th.as_tensor(model.a_matrix), th.as_tensor(model.b_matrix)
+    hessian, linear = th.as_tensor(model.cost_hessian), th.as_tensor(model.cost_linear)
+    n_a, n_s = b.shape[1], a.shape[0]
+    gain = theta.reshape(n_a, -1)
+    feedback = gain[:, th.as_tensor(model.states)]
+    feedforward = gain @ th.as_tensor(model.constants)
+    closed = a + b @ feedback
+    drift = th.as_tensor(model.offset) + b @ feedforward
+    if np.any(np.isfinite(model.action_bound)):
+        return _saturated_cost(model, feedback, feedforward, hessian, linear)
+    # z = G x + f with G = [I; K], f = [0; k]: the cost of a step in the moments of x.
+    lift = th.cat([th.eye(n_s, dtype=th.float64), feedback])
+    shift = th.cat([th.zeros(n_s, dtype=th.float64), feedforward])
+    h_lift = hessian @ lift
+    quadratic = lift.T @ h_lift  # Gᵀ H G
+    cross = 2.0 * (h_lift.T @ shift) + lift.T @ linear  # the terms linear in x
+    constant = shift @ hessian @ shift + linear @ shift
+    mean, moment = th.as_tensor(model.start_mean), th.as_tensor(model.start_moment)
+    total = th.zeros((), dtype=th.float64)
+    for m in range(model.horizon):
+        total = total + model.gamma**m * ((quadratic * moment).sum() + cross @ mean + constant)
+        c_mean = closed @ mean
+        outer = th.outer(c_mean, drift)
+        moment = closed @ moment @ closed.T + outer + outer.T + th.outer(drift, drift)
+        mean = c_mean + drift
+    return total
+
+
+def _saturated_cost(model: TaskModel, feedback: th.Tensor, feedforward: th.Tensor, hessian: th.Tensor,
+                    linear: th.Tensor) -> th.Tensor:
+    """:func:`model_cost` with the actions clipped to the estimated bound: simulated from the kept start states."""
+    a, b = th.as_tensor(model.a_matrix), th.as_tensor(model.b_matrix)
+    bound = th.as_tensor(model.action_bound)
+    offset = th.as_tensor(model.offset)
+    x = th.as_tensor(model.starts)
+    total = th.zeros((), dtype=th.float64)
+    for m in range(model.horizon):
+        u = th.clamp(x @ feedback.T + feedforward, -bound, bound)
+        z = th.cat([x, u], dim=1)
+        total = total + model.gamma**m * (((z @ hessian) * z).sum(dim=1) + z @ linear).mean()
+        x = x @ a.T + u @ b.T + offset
+    return total
+
+
+def lqr_gain(model: TaskModel) -> np.ndarray | None:
+    """The infinite-horizon LQR gain ``K`` ``(n_a, n_s)`` of ``(A, B)`` with cost ``H`` (``None`` if it has none)."""
+    a, b, h = model.a_matrix, model.b_matrix, model.cost_hessian
+    n_s = a.shape[0]
+    q, s, r = h[:n_s, :n_s], h[:n_s, n_s:], h[n_s:, n_s:]
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            p = scipy.linalg.solve_discrete_are(a, b, q, r, s=s)
+            gain = -np.linalg.solve(r + b.T @ p @ b, b.T @ p @ a + s.T)
+    except (np.linalg.LinAlgError, ValueError):
+        return None
+    return gain if np.all(np.isfinite(gain)) else None
+
+
+HESSIAN_SCALES = ("model", "fisher")
+
+
+class ModelBasedLearner(BaseLearner):
+    """Certainty-equivalent control of a linear model and a quadratic cost fitted to the batch (module docstring).
+
+    The round samples ``a ~ N(Θ x, σ² I)`` like eNAC (the exploration noise excites ``B``). :meth:`step` fits the
+    model (:func:`fit_model`), starts from the better (in ``J``) of θ and the model's LQR gain, refines it by L-BFGS
+    on ``J`` and returns ``α = θ + step_fraction · (K − θ)``; Γ_t is ``∇²J(α)`` made positive definite.
+
+    **Fallback.** When the design does not identify the model (a condition number above 1e12, the cost has no
+    curvature), or the model's cost or its minimiser is not finite (an unstable model that neither the LQR nor
+    L-BFGS stabilises from θ), the step is ``α = θ`` with the :class:`~sb3_xdomain.learners.BaseLearner` Γ of the
+    batch (a ``RuntimeWarning`` says why): the learner never returns NaN.
+
+    **The scale of Γ_t** weighs the tasks against each other in the knowledge base (eq. 5). ``"model"``: the
+    Hessian of the model's expected cost of one episode, in units of the rewards (a second-order expansion of the
+    task's loss around α_t, so eq. 5 sums the tasks' approximate losses). ``"fisher"``: the same matrix rescaled
+    to the trace of the Fisher Γ of the batch (``mean Σ_m I ⊗ x xᵀ / σ²``, what the other learners report with
+    ``hessian_weighting="fisher"``), so that only its shape comes from the model. ``"fisher"`` is the default: the
+    raw ``∇²J`` is 10–10⁴ times smaller than the Fisher Γ the knowledge base's settings were tuned with, and it
+    spreads over three orders of magnitude from domain to domain (a saturating gain makes ``J`` nearly flat), so a
+    task can drop out of eq. 5 (measured in ``docs/base_learners.md``).
+
+    :param step_fraction: the damping of the step toward the certainty-equivalent gain, in (0, 1] (1: the CE gain)
+    :param refine_iterations: L-BFGS iterations on ``J`` after the LQR (0: the LQR gain, or θ, as it is)
+    :param model_ridge: the ridge of both least-squares fits, relative to the scaled design (unit-RMS columns)
+    :param cost_floor: the smallest eigenvalue of the fitted cost's ``H`` and of its action block, relative to
+        ``λ_max(H)``
+    :param hessian_scale: ``"model"`` or ``"fisher"``, the scale of Γ_t (above)
+    :param locality: the fits weigh a step by ``exp(−½ ||x||² / ρ²)``, ``ρ = locality · RMS ||x_0||``
+        (:func:`locality_weights`); ``None``: unweighted
+    :param cost_linear: fit the linear terms ``lᵀ z`` of the cost; ``False`` centres the quadratic at the origin
+        of the features (the point a linear policy regulates to)
+    :param cost_prior: the ridge of the cost fit toward the isotropic cost of
+        :func:`~sb3_xdomain.learners.system_id.isotropic_cost` (in the fit's unit-RMS columns) instead of toward 0:
+        the curvature in the directions the batch leaves open; 0: a plain ridge ``model_ridge``
+
+    The defaults (``locality=1``, ``cost_linear=False``, ``cost_prior=1e-2``, ``step_fraction=1``: alone, on suite
+    seeds 1000–1004; ``hessian_scale="fisher"``: inside the lifelong algorithm, seeds 1000–1002) were chosen on
+    held-apart seeds (``docs/base_learners.md``).
+    :param base_settings: the discount γ of ``J``, and ``hessian_ridge``/``hessian_ridge_floor``, the floor of Γ_t's
+        eigenvalues (relative to ``trace/d_g``, and absolute); ``hessian_weighting`` and ``normalize_weights`` are
+        those of the fallback Γ; ``learning_rate`` and ``normalize_step`` are accepted, so that the algorithm can
+        pass them to every learner, and unused
+    """
+
+    steps_along_gradient: ClassVar[bool] = False  # the step is to the model's optimum, not along a gradient
+
+    def __init__(
+        self,
+        step_fraction: float = 1.0,
+        refine_iterations: int = 100,
+        model_ridge: float = 1e-8,
+        cost_floor: float = 1e-6,
+        hessian_scale: str = "fisher",
+        locality: float | None = 1.0,
+        cost_linear: bool = False,
+        cost_prior: float = 1e-2,
+        **base_settings: Any,
+    ) -> None:
+        super().__init__(**base_settings)
+        self.cost_prior = cost_prior
+        self.cost_linear = cost_linear
+        self.locality = locality
+        self.step_fraction = step_fraction
+        self.refine_iterations = refine_iterations
+        self.model_ridge = model_ridge
+        self.cost_floor = cost_floor
+        self.hessian_scale = hessian_scale
+
+    def _check_params(self) -> None:
+        super()._check_params()
+        if not (np.isfinite(self.step_fraction) and 0 < self.step_fraction <= 1):
+            raise ValueError(f"step_fraction must lie in (0, 1], got {self.step_fraction}")
+        if isinstance(self.refine_iterations, bool) or not (
+            isinstance(self.refine_iterations, int | np.integer) and self.refine_iterations >= 0
+        ):
+            raise ValueError(f"refine_iterations must be an integer >= 0, got {self.refine_iterations!r}")
+        for name in ("model_ridge", "cost_floor"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and 0 <= value < 1):
+                raise ValueError(f"{name} must lie in [0, 1), got {value}")
+        if self.locality is not None and not (np.isfinite(self.locality) and self.locality > 0):
+            raise ValueError(f"locality must be None or a finite number > 0, got {self.locality}")
+        if self.hessian_scale not in HESSIAN_SCALES:
+            raise ValueError(f"hessian_scale must be one of {HESSIAN_SCALES}, got {self.hessian_scale!r}")
+
+    # ------------------------------------------------------------------------------------------------ the model
+    def fit(self, trajectories: Trajectories) -> TaskModel:
+        """The batch's model (:func:`fit_model`), after the checks of the batch.
+
+        :raises ValueError: NaN/inf on a valid step, wrong shapes, too few transitions
+        :raises ModelFitError: a design that does not identify the model
+        """
+        self._check_params()
+        trajectories.validate()
+        return fit_model(trajectories, self.gamma, self.model_ridge, self.cost_floor, self.locality,
+                         self.cost_linear, self.cost_prior)
+
+    @staticmethod
+    def model_cost(model: TaskModel, theta: np.ndarray) -> float:
+        """``J(Θ)``: the model's mean cost of one episode of the mean action ``Θ x`` (θ flat or ``(n_a, n_x)``)."""
+        with th.no_grad():
+            return float(model_cost(model, th.as_tensor(np.asarray(theta, dtype=np.float64).reshape(-1))))
+
+    def model_hessian(self, model: TaskModel, theta: np.ndarray) -> np.ndarray:
+        """``∇²J(θ)`` ``(d_g, d_g)`` by automatic differentiation, symmetrised (not yet made definite)."""
+        point = th.as_tensor(np.asarray(theta, dtype=np.float64).reshape(-1))
+        hessian = th.autograd.functional.hessian(lambda t: model_cost(model, t), point).numpy()
+        return 0.5 * (hessian + hessian.T)
+
+    def certainty_equivalent_gain(self, model: TaskModel, theta: np.ndarray) -> np.ndarray | None:
+        """The gain ``K`` ``(n_a, n_x)`` minimising ``J``: the better of θ and the LQR gain, refined by L-BFGS.
+
+        :return: ``None`` when ``J`` is not finite at θ nor at the LQR gain
+        """
+        theta = np.asarray(theta, dtype=np.float64)
+        candidates = [theta]
+        lqr = lqr_gain(model)
+        if lqr is not None:
+            start = theta.copy()  # the constant features' entries (a feed-forward the LQR lacks) keep θ's values
+            start[:, model.states] = lqr
+            candidates.append(start)
+        costs = [self.model_cost(model, c) for c in candidates]
+        finite = [i for i, cost in enumerate(costs) if np.isfinite(cost)]
+        if not finite:
+            return None
+        best = min(finite, key=lambda i: costs[i])
+        gain, cost = candidates[best], costs[best]
+        if self.refine_iterations > 0:
+            refined = self._refine(model, gain)
+            refined_cost = self.model_cost(model, refined)
+            if np.all(np.isfinite(refined)) and np.isfinite(refined_cost) and refined_cost <= cost:
+                gain = refined
+        return gain
+
+    def _refine(self, model: TaskModel, gain: np.ndarray) -> np.ndarray:
+        """L-BFGS (``scipy.optimize.minimize``, torch gradients) on ``J / |J(gain)|`` from ``gain``."""
+        scale = max(abs(self.model_cost(model, gain)), 1e-12)  # unit-free tolerances
+
+        def value_and_gradient(flat: np.ndarray) -> tuple[float, np.ndarray]:
+            parameter = th.tensor(flat, dtype=th.float64, requires_grad=True)
+            value = model_cost(model, parameter) / scale
+            if not th.isfinite(value):
+                raise FloatingPointError
+            value.backward()
+            assert parameter.grad is not None
+            return float(value), parameter.grad.numpy().copy()
+
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                solution = scipy.optimize.minimize(
+                    value_and_gradient, gain.reshape(-1), jac=True, method="L-BFGS-B",
+                    options={"maxiter": int(self.refine_iterations), "ftol": 1e-12, "gtol": 1e-9},
+                )
+        except FloatingPointError:
+            return gain
+        return solution.x.reshape(gain.shape)
+
+    def definite(self, hessian: np.ndarray) -> np.ndarray:
+        """``hessian`` with its eigenvalues raised to ``hessian_ridge · trace|·|/d_g + hessian_ridge_floor``."""
+        eigenvalues, vectors = np.linalg.eigh(0.5 * (hessian + hessian.T))
+        d_g = hessian.shape[0]
+        floor = self.hessian_ridge * np.abs(eigenvalues).sum() / d_g + self.hessian_ridge_floor
+        result = (vectors * np.maximum(eigenvalues, floor)) @ vectors.T
+        return 0.5 * (result + result.T)
+
+    # ------------------------------------------------------------------------------------------------ the step
+    def gradient(self, theta: np.ndarray, sigma: float, trajectories: Trajectories) -> np.ndarray:
+        """The model's ascent direction ``−∇J(θ)`` of the return (zero when the model cannot be fitted).
+
+        :param theta: ``(n_a, n_x)`` the parameters that sampled the actions
+        :param sigma: unused (the model does not depend on it)
+        :param trajectories: the batch
+        :return: ``(d_g,)`` row-major vec like θ
+        """
+        theta = self._theta_matrix(theta, trajectories)
+        try:
+            model = self.fit(trajectories)
+        except ModelFitError:
+            return np.zeros(theta.size)
+        with single_thread():
+            return self._model_gradient(model, theta)
+
+    @staticmethod
+    def _model_gradient(model: TaskModel, theta: np.ndarray) -> np.ndarray:
+        parameter = th.tensor(theta.reshape(-1), dtype=th.float64, requires_grad=True)
+        model_cost(model, parameter).backward()
+        assert parameter.grad is not None
+        gradient = -parameter.grad.numpy()
+        return gradient if np.all(np.isfinite(gradient)) else np.zeros(theta.size)
+
+    def _fallback(self, theta: np.ndarray, sigma: Any, trajectories: Trajectories, why: str) -> PolicyGradientResult:
+        warnings.warn(f"the model-based learner stays at θ this round: {why}", RuntimeWarning, stacklevel=3)
+        return PolicyGradientResult(
+            alpha=theta.reshape(-1).copy(),
+            hessian=self.hessian(sigma, trajectories),
+            gradient=np.zeros(theta.size),
+            mean_return=float(trajectories.returns.mean()),
+        )
+
+    def step(  # type: ignore[override]
+        self, theta: np.ndarray, sigma: float | np.ndarray, trajectories: Trajectories
+    ) -> PolicyGradientResult:
+        """``α = θ + step_fraction · (K − θ)`` with ``K`` the model's CE gain, and ``Γ = ∇²J(α)`` made definite.
+
+        :param theta: ``(n_a, n_x)`` the parameters that sampled the actions (a flat ``θ`` is read row-major)
+        :param sigma: the σ the batch was sampled with (a scalar or ``(n_a,)``): only the fallback Γ and the
+            ``"fisher"`` scale use it
+        :param trajectories: the batch
+        :return: α, Γ, the model's gradient ``−∇J(θ)`` and the batch's mean return
+        :raises ValueError: on inputs of the wrong shape or with NaN/inf, or too few transitions to fit a model
+        """
+        self._check_params()
+        trajectories.validate()
+        theta = self._theta_matrix(theta, trajectories)
+        try:
+            model = self.fit(trajectories)
+        except ModelFitError as error:
+            return self._fallback(theta, sigma, trajectories, str(error))
+        with single_thread():
+            return self._model_step(model, theta, sigma, trajectories)
+
+    def _model_step(
+        self, model: TaskModel, theta: np.ndarray, sigma: Any, trajectories: Trajectories
+    ) -> PolicyGradientResult:
+        gain = self.certainty_equivalent_gain(model, theta)
+        if gain is None:
+            return self._fallback(theta, sigma, trajectories, "the model's cost is not finite at θ nor at its LQR gain")
+        alpha = theta + self.step_fraction * (gain - theta)
+        hessian = self.model_hessian(model, alpha)
+        if not np.all(np.isfinite(hessian)):
+            return self._fallback(theta, sigma, trajectories, "the model's cost has no finite curvature at α")
+        if self.hessian_scale == "fisher":
+            fisher = self._fisher_twin().hessian(sigma, trajectories)
+            hessian = hessian * np.trace(fisher) / max(np.abs(np.linalg.eigvalsh(hessian)).sum(), 1e-300)
+        return PolicyGradientResult(
+            alpha=alpha.reshape(-1),
+            hessian=self.definite(hessian),
+            gradient=self._model_gradient(model, theta),
+            mean_return=float(trajectories.returns.mean()),
+        )
+
+    def _fisher_twin(self) -> BaseLearner:
+        """A copy of this learner whose :meth:`hessian` is the Fisher Γ (``w = 1``), for the ``"fisher"`` scale."""
+        twin = ModelBasedLearner(gamma=self.gamma, hessian_weighting="fisher", hessian_ridge=self.hessian_ridge,
+                                 hessian_ridge_floor=self.hessian_ridge_floor)
+        return twin
