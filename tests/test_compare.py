@@ -29,11 +29,12 @@ def test_value_at_and_steps_to_reach():
 
 def test_compare_end_to_end_cache_and_alias(tmp_path, capsys):
     out = tmp_path / "compare"
-    argv = [*TINY, "--out", str(out)]
+    methods = ["CrossDomainPGELLA", "ARS", "PPO-MLP", "PPO-linear"]  # in compare.METHODS order
+    argv = [*TINY, "--tasks", "first", "--methods", *methods, "--out", str(out)]
     assert compare.main(argv) == 0
     header, rows = read_csv(out / "compare.csv")
     assert header == ["domain", "method", "steps", "return_mean", "ci_low", "ci_high", "n_seeds"]
-    assert [(r["domain"], r["method"]) for r in rows] == [(d, m) for d in ("SM", "HC") for m in compare.METHODS]
+    assert [(r["domain"], r["method"]) for r in rows] == [(d, m) for d in ("SM", "HC") for m in methods]
     assert all(r["n_seeds"] == "1" and int(r["steps"]) >= 4 * 50 for r in rows)
     assert {r["steps"] for r in rows if r["domain"] == "SM"} == {rows[0]["steps"]}  # one budget for every method
     stochastic_header, stochastic = read_csv(out / "compare_stochastic.csv")
@@ -49,11 +50,13 @@ def test_compare_end_to_end_cache_and_alias(tmp_path, capsys):
     assert header == ["domain", "comparison", "mode", "mean", "ci_low", "ci_high", "n_seeds"]
     assert {(r["comparison"], r["mode"]) for r in paired} == {
         (f"CrossDomainPGELLA-{m}", mode) for m in ("PPO-MLP", "PPO-linear", "ARS") for mode in compare.MODES}
+    _, stream = read_csv(out / "compare_stream.csv")  # --tasks first: only each domain's first task
+    assert {r["task_index"] for r in stream} == {"0"} and len(stream) == 2 * 4
     markdown = (out / "compare.md").read_text()
     assert "mean action (mean_action)" in markdown and "stochastic policy (stochastic)" in markdown
     info = json.loads((out / "run.json").read_text())
     assert info["seeds"] == [0] and info["wall_time_s"] > 0 and "sb3-contrib" in info["versions"]
-    assert sorted(info["computed"]) == sorted(f"{m}_0" for m in compare.METHODS)
+    assert sorted(info["computed"]) == sorted(f"{m}_0" for m in methods)
     capsys.readouterr()
 
     # a second run reuses every cached run and writes the same tables
@@ -67,7 +70,7 @@ def test_compare_end_to_end_cache_and_alias(tmp_path, capsys):
     from sb3_xdomain.experiments import compare_ppo
 
     with pytest.warns(DeprecationWarning, match="experiments.compare"):
-        assert compare_ppo.main(argv) == 0
+        assert compare_ppo.main([*TINY, "--tasks", "first", "--out", str(out)]) == 0
     assert "Reusing 1 cached seed(s) and 2 cached" in capsys.readouterr().err
     _, legacy = read_csv(out / "ppo.csv")
     assert [r["task"] for r in legacy] == ["SM-0", "HC-0"]
@@ -77,3 +80,35 @@ def test_compare_end_to_end_cache_and_alias(tmp_path, capsys):
     assert {r["domain"]: r["ours_theta"] for r in legacy} == ours
     assert (out / "ppo.md").is_file() and (out / "ppo_summary.csv").is_file()
     assert {r["method"] for r in read_csv(out / "compare.csv")[1]} == {"CrossDomainPGELLA", "PPO-MLP", "PPO-linear"}
+
+
+def test_compare_every_task_of_the_stream_with_the_limit(tmp_path):
+    """``--tasks all``: every task of the suite, PG-ELLA through the same stream, a tuned baseline from its packaged
+    rl-zoo3 file, the limit and the zero policy; the fraction of the limit is 1 for the limit and 0 for zero."""
+    out = tmp_path / "stream"
+    methods = ["CrossDomainPGELLA", "PGELLA", "ARS-tuned", "Ceiling", "Zero"]
+    tiny = ["--seeds", "1", "--jobs", "1", "--max-steps", "64", "--domains", "SM", "DM", "--n-trajectories", "4"]
+    assert compare.main([*tiny, "--methods", *methods, "--out", str(out)]) == 0
+    header, stream = read_csv(out / "compare_stream.csv")
+    assert header == ["domain", "task_index", "method", "steps", "return_mean", "ci_low", "ci_high", "n_seeds"]
+    assert [(r["domain"], r["task_index"], r["method"]) for r in stream] == [
+        (d, str(i), m) for d in ("SM", "DM") for i in range(3) for m in methods]
+    value = {(r["domain"], r["task_index"], r["method"]): float(r["return_mean"]) for r in stream}
+    for domain in ("SM", "DM"):
+        for i in map(str, range(3)):
+            # the limit starts from the LQR gain and only climbs from the best of it and the zero policy
+            assert value[domain, i, "Ceiling"] > value[domain, i, "Zero"]
+            assert value[domain, i, "CrossDomainPGELLA"] <= value[domain, i, "Ceiling"] + 1e-6
+    _, fraction = read_csv(out / "fraction.csv")
+    shares = {(r["domain"], r["method"]): float(r["fraction_mean"]) for r in fraction}
+    assert all(shares[d, "Ceiling"] == pytest.approx(1.0) and shares[d, "Zero"] == 0.0 for d in ("SM", "DM"))
+    header, reach = read_csv(out / "steps_to_reach_stream.csv")
+    assert header == ["domain", "task_index", "method", "target_method", "median_steps", "median_ratio",
+                      "n_reached", "n_runs"]
+    # every learner but the lifelong one, per task position; the references learn nothing
+    assert {(r["domain"], r["task_index"], r["method"]) for r in reach} == {
+        (d, str(i), m) for d in ("SM", "DM") for i in range(3) for m in ("PGELLA", "ARS-tuned")}
+    assert all(r["target_method"] == "CrossDomainPGELLA" for r in reach)
+    info = json.loads((out / "run.json").read_text())
+    assert info["tuned"] == {"ARS-tuned": "hyperparams/ars.yml"}
+    assert "Zero_0" not in info["computed"] and "Ceiling_0" in info["computed"]

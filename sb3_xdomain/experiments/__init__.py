@@ -1,13 +1,31 @@
 """
-The paper's experiments as commands (Bou Ammar, Eaton, Luna, Ruvolo, IJCAI 2015, §7).
+The paper's experiments and the package's own measurements, as commands (Bou Ammar, Eaton, Luna, Ruvolo,
+IJCAI 2015, §7, and ``docs/``).
 
 - ``python -m sb3_xdomain.experiments.reproduce`` (``sb3-xdomain-reproduce``): Figures 2 and 3, over seeds, in
   parallel processes, resumable (:mod:`~sb3_xdomain.experiments.reproduce`);
+- ``python -m sb3_xdomain.experiments.heldout``: new tasks after the lifelong phase, at equal samples
+  (:mod:`~sb3_xdomain.experiments.heldout`);
+- ``python -m sb3_xdomain.experiments.acid``: cross-domain sharing on a transformed family of a domain
+  (:mod:`~sb3_xdomain.experiments.acid`);
+- ``python -m sb3_xdomain.experiments.stability``: the size of the knowledge base's updates as tasks accumulate
+  (:mod:`~sb3_xdomain.experiments.stability`);
+- ``python -m sb3_xdomain.experiments.compare``: the lifelong learners against single-task learners (defaults and
+  tuned per domain) on every task of the stream at the same steps, with the limit of a linear policy
+  (:mod:`~sb3_xdomain.experiments.compare`, ``docs/compare.md``);
+- ``python -m sb3_xdomain.experiments.ceiling``: the limit of a linear policy on each task
+  (:mod:`~sb3_xdomain.experiments.ceiling`);
+- ``python -m sb3_xdomain.experiments.baselines``: the rl-zoo3 tuning behind ``hyperparams/{ars,ppo,trpo}.yml``
+  (:mod:`~sb3_xdomain.experiments.baselines`);
+- ``python -m sb3_xdomain.experiments.learners``: the base learners alone and inside the lifelong algorithm
+  (:mod:`~sb3_xdomain.experiments.learners`);
 - ``python -m sb3_xdomain.experiments.tune``: the Optuna search behind ``hyperparams/reproduce.yml``
   (:mod:`~sb3_xdomain.experiments.tune`);
-- ``python -m sb3_xdomain.experiments.compare_ppo``: SB3's PPO on each task with the lifelong run's budget
-  (:mod:`~sb3_xdomain.experiments.compare_ppo`).
+- ``python -m sb3_xdomain.experiments.ablations``: the knowledge base's design choices, one at a time
+  (:mod:`~sb3_xdomain.experiments.ablations`);
+- ``python -m sb3_xdomain.experiments.compare_ppo``: deprecated alias of ``compare`` with the PPO variants.
 
 The protocol itself, one seed at a time, is in :mod:`~sb3_xdomain.experiments.protocol`; the statistics in
-:mod:`~sb3_xdomain.experiments.results`; the figures in :mod:`~sb3_xdomain.experiments.figures`.
+:mod:`~sb3_xdomain.experiments.results`; the figures in :mod:`~sb3_xdomain.experiments.figures`; the one evaluator
+of the comparisons in :mod:`~sb3_xdomain.experiments.evaluation`.
 """

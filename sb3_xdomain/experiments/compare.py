@@ -56,18 +56,18 @@ import pathlib
 import platform
 import sys
 import time
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_xdomain.cdpgella.callbacks import StopTrainingWhenAllTasksSeen
-from sb3_xdomain.common.sampling import policy_features
 from sb3_xdomain.experiments.compare_tables import (  # noqa: F401 (part of this module's API)
     BASELINES,
     CACHE_VERSION,
+    CEILING,
     COMPARE_HEADER,
+    DEFAULT_METHODS,
     EVAL_SEED,
     HISTORY_HEADER,
     LIFELONG,
@@ -77,7 +77,11 @@ from sb3_xdomain.experiments.compare_tables import (  # noqa: F401 (part of this
     NOISE_SEED,
     PACKAGES,
     PAIRED_HEADER,
+    PGELLA,
+    REFERENCES,
     STEPS_HEADER,
+    TUNED,
+    ZERO,
     Comparison,
     steps_to_reach,
     summary_markdown,
@@ -94,65 +98,17 @@ from sb3_xdomain.experiments.config import (
     load_config,
     make_protocol,
 )
+from sb3_xdomain.experiments.evaluation import Actor, batch_return, evaluate, linear_actor  # noqa: F401 (API)
 from sb3_xdomain.experiments.protocol import Protocol, make_model
 from sb3_xdomain.experiments.provenance import git_revision, package_versions
 from sb3_xdomain.experiments.results import write_text_atomic
 from sb3_xdomain.experiments.runner import add_runner_arguments, limit_threads, run_jobs
+from sb3_xdomain.experiments.single_task import run_baseline, run_ceiling, suite_specs
 
-#: ``act(observations, rng)``: the mean actions with ``rng=None``, else a draw of the stochastic policy.
-Actor = Callable[[np.ndarray, "np.random.Generator | None"], np.ndarray]
-
-
-# ---------------------------------------------------------------------------------------------------- evaluation
-def batch_return(env: Any, act: Callable[[np.ndarray], np.ndarray], n: int = N_EVAL, seed: int = EVAL_SEED) -> float:
-    """Mean return of ``act(observations) -> actions`` over ``n`` fixed start states (batched simulator)."""
-    system = env.unwrapped
-    observation = system.batch_reset(n, np.random.default_rng(seed))
-    total = np.zeros(n)
-    for _ in range(system.horizon):
-        observation, reward, _ = system.batch_step(observation, act(observation))
-        total += reward
-    return float(total.mean())
-
-
-def evaluate(env: Any, act: Actor) -> tuple[float, float]:
-    """
-    The return of a policy on the :data:`N_EVAL` fixed start states, with its mean action and stochastically.
-
-    :param env: The task's env (its batched simulator is used; its state is not touched).
-    :param act: The policy (see :data:`Actor`). The stochastic rollout gets a generator seeded with
-        :data:`NOISE_SEED`, and torch's generator is seeded alike (and restored afterwards).
-    :return: ``(mean-action return, stochastic return)``.
-    """
-    import torch as th
-
-    mean_action = batch_return(env, lambda x: act(x, None))
-    rng = np.random.default_rng(NOISE_SEED)
-    with th.random.fork_rng(devices=[]):
-        th.manual_seed(NOISE_SEED)
-        stochastic = batch_return(env, lambda x: act(x, rng))
-    return mean_action, stochastic
-
-
-def linear_actor(theta: np.ndarray, sigma: float, use_bias: bool = False) -> Actor:
-    """The linear Gaussian policy ``a ~ N(Θ x, σ² I)`` of the lifelong learner."""
-
-    def act(observation: np.ndarray, rng: np.random.Generator | None) -> np.ndarray:
-        mean = policy_features(observation, use_bias) @ theta.T
-        return mean if rng is None else mean + sigma * rng.standard_normal(mean.shape)
-
-    return act
-
+#: What each ``--tasks`` compares: the first task of each domain, or every task of the suite.
+TASK_SELECTIONS = ("first", "all")
 
 # ---------------------------------------------------------------------------------------------------- the runs
-def suite_specs(seed: int, protocol: Protocol) -> list[Any]:
-    """The seed's task specs with the protocol's horizon (each builds a fresh env of its task)."""
-    from sb3_xdomain.envs import make_paper_suite
-
-    specs = make_paper_suite(seed=seed, tasks_per_domain=protocol.tasks_per_domain, domains=protocol.domains)
-    return [type(s)(s.name, s.domain, s.env_id, {**s.kwargs, "horizon": protocol.horizon}) for s in specs]
-
-
 def compared_tasks(protocol: Protocol, tasks_per_domain: int) -> list[str]:
     """The names of the compared tasks: the first ``tasks_per_domain`` of each domain."""
     if not 1 <= tasks_per_domain <= protocol.tasks_per_domain:
@@ -181,14 +137,17 @@ class _VisitRecorder(BaseCallback):
             self.history[name].append([steps, *evaluate(self.envs[name], actor)])
 
 
-def run_lifelong(seed: int, config: dict[str, Any], tasks_per_domain: int, max_steps: int) -> dict[str, Any]:
+def run_lifelong(seed: int, config: dict[str, Any], tasks_per_domain: int, max_steps: int,
+                 method: str = LIFELONG) -> dict[str, Any]:
     """
-    CrossDomainPGELLA on the seed's suite (Figure 2's lifelong phase), then eNAC from θ_t on each compared task.
+    A lifelong learner on the seed's suite (Figure 2's lifelong phase), then its own base learner from θ_t on each
+    compared task.
 
     :param seed: Suite seed, order seed and the model's seed.
     :param config: The hyperparameter file's content (with the overrides).
     :param tasks_per_domain: Compared tasks of each domain.
     :param max_steps: Each task's history runs to ``max(max_steps, budget)`` steps.
+    :param method: :data:`LIFELONG` or :data:`PGELLA` (the same stream, so the same rounds and budgets).
     :return: JSON-serialisable: per compared task its budget, visits and history ``[[steps, mean-action return,
         stochastic return], ...]``, and the seed's rounds and wall time.
     """
@@ -199,7 +158,7 @@ def run_lifelong(seed: int, config: dict[str, Any], tasks_per_domain: int, max_s
     protocol = make_protocol(config)
     stream = make_suite_stream(suite_seed=seed, tasks_per_domain=protocol.tasks_per_domain,
                                domains=protocol.domains, order="random", order_seed=seed, horizon=protocol.horizon)
-    model = make_model(LIFELONG, stream, hyperparams_of(config), protocol, seed)
+    model = make_model(method, stream, hyperparams_of(config), protocol, seed)
     names = compared_tasks(protocol, tasks_per_domain)
     round_steps = protocol.n_trajectories * protocol.horizon
     recorder = _VisitRecorder({name: stream.task(name).env for name in names}, round_steps)
@@ -233,82 +192,30 @@ def run_lifelong(seed: int, config: dict[str, Any], tasks_per_domain: int, max_s
             history.append([steps, *evaluate(task.env, linear_actor(weights, sigma, use_bias))])
         tasks.append({"task": name, "domain": task.group, "visits": visits, "budget": budget, "history": history})
     wall = time.perf_counter() - start
-    print(f"seed {seed} {LIFELONG}: {rounds} lifelong rounds and the compared tasks' histories in {wall:.0f} s",
+    print(f"seed {seed} {method}: {rounds} lifelong rounds and the compared tasks' histories in {wall:.0f} s",
           file=sys.stderr, flush=True)
-    return {"seed": seed, "tasks": tasks, "rounds": rounds, "wall_time": wall}
+    return {"seed": seed, "method": method, "tasks": tasks, "rounds": rounds, "wall_time": wall}
 
 
-def _ppo_history(method: str, spec: Any, total: int, seed: int) -> list[list[float]]:
-    from stable_baselines3 import PPO
-    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
-
-    venv = VecNormalize(DummyVecEnv([spec.make]), norm_obs=True, norm_reward=True)
-    venv.seed(seed)
-    model = PPO("MlpPolicy", venv, policy_kwargs=dict(BASELINES[method]), seed=seed, device="cpu", verbose=0)
-    eval_env = spec.make()
-
-    def act(observation: np.ndarray, rng: np.random.Generator | None) -> np.ndarray:
-        obs = venv.normalize_obs(observation).astype(np.float32)
-        action, _ = model.predict(obs, deterministic=rng is None)
-        return np.asarray(action, dtype=np.float64)
-
-    history = [[0, *evaluate(eval_env, act)]]
-    while model.num_timesteps < total:
-        model.learn(model.n_steps, reset_num_timesteps=False)
-        history.append([int(model.num_timesteps), *evaluate(eval_env, act)])
-    eval_env.close()
-    venv.close()
-    return history
-
-
-def _ars_history(spec: Any, total: int, seed: int) -> list[list[float]]:
-    from sb3_contrib import ARS
-    from stable_baselines3.common.vec_env import DummyVecEnv
-
-    venv = DummyVecEnv([spec.make])
-    venv.seed(seed)
-    model = ARS("LinearPolicy", venv, seed=seed, device="cpu", verbose=0)
-    eval_env = spec.make()
-
-    def act(observation: np.ndarray, rng: np.random.Generator | None) -> np.ndarray:
-        # ARS's policy is deterministic: the stochastic evaluation is the mean action's.
-        action, _ = model.predict(observation.astype(np.float32), deterministic=True)
-        return np.asarray(action, dtype=np.float64)
-
-    history = [[0, *evaluate(eval_env, act)]]
-    while model.num_timesteps < total:
-        model.learn(1, reset_num_timesteps=False)  # one update: 2 n_delta episodes
-        history.append([int(model.num_timesteps), *evaluate(eval_env, act)])
-    eval_env.close()
-    venv.close()
-    return history
-
-
-def run_baseline(method: str, seed: int, protocol: dict[str, Any], task_steps: dict[str, int]) -> dict[str, Any]:
+def run_method(method: str, seed: int, config: dict[str, Any], tasks_per_domain: int, max_steps: int,
+               task_steps: dict[str, int]) -> dict[str, Any]:
     """
-    One baseline on each compared task of the seed's suite, alone, evaluated after every update.
+    One method other than the lifelong learner that sets the budgets, on the seed's compared tasks.
 
-    :param method: A key of :data:`BASELINES`.
+    :param method: :data:`PGELLA`, :data:`CEILING` or a single-task baseline (:data:`BASELINES`, :data:`TUNED`).
     :param seed: The suite's seed and the method's.
-    :param protocol: :meth:`Protocol.as_dict` (the suite: domains, tasks per domain, horizon).
-    :param task_steps: Steps to learn each task for (its history ends at the first update at or past them).
-    :return: JSON-serialisable: per task its history ``[[steps, mean-action return, stochastic return], ...]``.
+    :param config: The hyperparameter file's content (PG-ELLA's settings).
+    :param tasks_per_domain: Compared tasks of each domain.
+    :param max_steps: Each history runs to ``max(max_steps, budget)`` steps.
+    :param task_steps: The steps of each compared task's history (from the lifelong run's budgets).
+    :return: JSON-serialisable, with a ``tasks`` list like :func:`run_lifelong`'s.
     """
-    limit_threads()
-    start = time.perf_counter()
-    specs = {spec.name: spec for spec in suite_specs(seed, Protocol(**{**protocol,
-                                                                       "domains": tuple(protocol["domains"])}))}
-    tasks = []
-    for name, total in task_steps.items():
-        tic = time.perf_counter()
-        if method == "ARS":
-            history = _ars_history(specs[name], total, seed)
-        else:
-            history = _ppo_history(method, specs[name], total, seed)
-        wall = time.perf_counter() - tic
-        print(f"seed {seed} {name} {method}: {history[-1][0]} steps in {wall:.0f} s", file=sys.stderr, flush=True)
-        tasks.append({"task": name, "domain": specs[name].domain, "history": history, "wall_time": wall})
-    return {"seed": seed, "method": method, "tasks": tasks, "wall_time": time.perf_counter() - start}
+    protocol = make_protocol(config).as_dict()
+    if method == PGELLA:
+        return run_lifelong(seed, config, tasks_per_domain, max_steps, method=PGELLA)
+    if method == CEILING:
+        return run_ceiling(seed, protocol, list(task_steps))
+    return run_baseline(method, seed, protocol, task_steps)
 
 
 # ---------------------------------------------------------------------------------------------------- cache
@@ -338,9 +245,25 @@ def _lifelong_settings(seed: int, config: dict[str, Any], tasks_per_domain: int,
             "max_steps": max_steps, "evaluation": [N_EVAL, EVAL_SEED, NOISE_SEED]}
 
 
-def _baseline_settings(method: str, seed: int, protocol: Protocol, task_steps: dict[str, int]) -> dict[str, Any]:
+def _method_settings(method: str, seed: int, config: dict[str, Any], protocol: Protocol,
+                     task_steps: dict[str, int]) -> dict[str, Any]:
+    """What a method's cached result depends on: its settings (PG-ELLA's hyperparameters, a tuned file's entry,
+    the limit's search), its tasks and their steps."""
     specs = {spec.name: spec for spec in suite_specs(seed, protocol)}
-    return {"version": CACHE_VERSION, "method": method, "settings": BASELINES[method], "seed": seed,
+    if method == PGELLA:
+        settings: Any = hyperparams_of(config)
+    elif method in TUNED:
+        from sb3_xdomain.experiments.baselines import tuned_hyperparameters
+
+        settings = {specs[name].env_id: tuned_hyperparameters(TUNED[method], specs[name].env_id)
+                    for name in task_steps}
+    elif method == CEILING:
+        from sb3_xdomain.experiments.ceiling import ACTION_WEIGHTS, MAX_EVALUATIONS
+
+        settings = [ACTION_WEIGHTS, MAX_EVALUATIONS]
+    else:
+        settings = BASELINES[method]
+    return {"version": CACHE_VERSION, "method": method, "settings": settings, "seed": seed,
             "tasks": {name: [specs[name].env_id, specs[name].kwargs, steps] for name, steps in task_steps.items()},
             "evaluation": [N_EVAL, EVAL_SEED, NOISE_SEED]}
 
@@ -365,7 +288,7 @@ class _Cache:
 
     def _baseline_key(self, seed: int, method: str) -> tuple[str, dict[str, Any]]:
         steps = _task_steps(self.result.lifelong[seed], self.max_steps)
-        settings = _baseline_settings(method, seed, self.protocol, steps)
+        settings = _method_settings(method, seed, self.config, self.protocol, steps)
         return fingerprint(settings), settings
 
     def reuse_lifelong(self, seed: int) -> bool:
@@ -409,9 +332,13 @@ def make_parser(prog: str = "python -m sb3_xdomain.experiments.compare") -> argp
     add_runner_arguments(parser, "Worker processes (seeds and methods run in parallel).")
     parser.add_argument("--out", required=True, help="Output folder.")
     add_config_arguments(parser)
-    parser.add_argument("--methods", nargs="+", choices=METHODS, default=list(METHODS),
-                        help="The methods to compare (CrossDomainPGELLA always runs: it sets the budgets).")
-    parser.add_argument("--tasks-per-domain", type=int, default=1, help="Compared tasks of each domain (the first).")
+    parser.add_argument("--methods", nargs="+", choices=METHODS, default=list(DEFAULT_METHODS),
+                        help="The methods to compare (CrossDomainPGELLA always runs: it sets the budgets). Default: "
+                             + " ".join(DEFAULT_METHODS) + ".")
+    parser.add_argument("--tasks", choices=TASK_SELECTIONS, default="all",
+                        help="Compare the first task of each domain, or every task of the suite (default).")
+    parser.add_argument("--tasks-per-domain", type=int, default=None,
+                        help="Compare the first this many tasks of each domain (instead of --tasks).")
     parser.add_argument("--max-steps", type=int, default=100_000,
                         help="Steps of every method's history on a task (at least the task's budget).")
     parser.add_argument("--domains", nargs="+", default=None, help="Shorten the protocol (tests): these domains.")
@@ -422,20 +349,22 @@ def make_parser(prog: str = "python -m sb3_xdomain.experiments.compare") -> argp
 def run(args: argparse.Namespace) -> Comparison:
     """Compute (or read from ``OUT/seeds``) every run the arguments ask for, then write the outputs."""
     start = time.perf_counter()
-    out = pathlib.Path(args.out)
+    out = pathlib.Path(args.out).resolve()  # absolute before any job is sent (a Dask worker has its own cwd)
     out.mkdir(parents=True, exist_ok=True)
     config = apply_overrides(load_config(args.hyperparams), args.overrides)
     for key, value in (("domains", args.domains), ("n_trajectories", args.n_trajectories)):
         if value is not None:
             config["protocol"][key] = value
     protocol = make_protocol(config)
+    if args.tasks_per_domain is None:
+        args.tasks_per_domain = 1 if args.tasks == "first" else protocol.tasks_per_domain
     compared_tasks(protocol, args.tasks_per_domain)  # check the flag before any work
     if getattr(protocol, "name", "paper") != "paper":
         print(f"Warning: the hyperparameters ask for the {protocol.name!r} protocol; compare runs the paper's "
               "lifelong phase (no pre-training, whose steps the budgets would have to count).", file=sys.stderr)
     seeds = list(range(args.seed_offset, args.seed_offset + args.seeds))
     methods = [m for m in METHODS if m == LIFELONG or m in args.methods]
-    baselines = [m for m in methods if m != LIFELONG]
+    baselines = [m for m in methods if m not in (LIFELONG, ZERO)]  # the zero policy is the histories' first score
     result = Comparison(seeds=seeds, methods=methods)
 
     cache = _Cache(out, config, protocol, args.tasks_per_domain, args.max_steps, result, baselines)
@@ -448,16 +377,15 @@ def run(args: argparse.Namespace) -> Comparison:
     # Two phases: the lifelong runs set every task's budget, then the baselines run at those budgets.
     lifelong_jobs = [{"seed": seed, "config": config, "tasks_per_domain": args.tasks_per_domain,
                       "max_steps": args.max_steps} for seed in missing]
-    for seed, value in zip(missing, run_jobs(run_lifelong, lifelong_jobs, args.jobs, args.backend, args.scheduler,
-                                             description="lifelong seeds", verbose=False), strict=True):
-        cache.keep_lifelong(seed, value)
+    # Each result is cached as it arrives (on_result), so that an interrupted run keeps every finished one.
+    run_jobs(run_lifelong, lifelong_jobs, args.jobs, args.backend, args.scheduler, description="lifelong seeds",
+             verbose=False, on_result=lambda value: cache.keep_lifelong(value["seed"], value))
     todo += [(seed, method) for seed in missing for method in cache.baselines_to_run(seed)]
-    baseline_jobs = [{"method": method, "seed": seed, "protocol": protocol.as_dict(),
-                      "task_steps": _task_steps(result.lifelong[seed], args.max_steps)} for seed, method in todo]
-    for (seed, method), value in zip(todo, run_jobs(run_baseline, baseline_jobs, args.jobs, args.backend,
-                                                    args.scheduler, description="baselines", verbose=False),
-                                     strict=True):
-        cache.keep_baseline(seed, method, value)
+    method_jobs = [{"method": method, "seed": seed, "config": config, "tasks_per_domain": args.tasks_per_domain,
+                    "max_steps": args.max_steps, "task_steps": _task_steps(result.lifelong[seed], args.max_steps)}
+                   for seed, method in todo]
+    run_jobs(run_method, method_jobs, args.jobs, args.backend, args.scheduler, description="methods", verbose=False,
+             on_result=lambda value: cache.keep_baseline(value["seed"], value["method"], value))
     compute_time = time.perf_counter() - start
     write_outputs(out, result, args.max_steps)
     info = {
@@ -469,6 +397,7 @@ def run(args: argparse.Namespace) -> Comparison:
         "hyperparams": hyperparams_of(config),
         "protocol": protocol.as_dict(),
         "baselines": BASELINES,
+        "tuned": {method: f"hyperparams/{algo}.yml" for method, algo in TUNED.items() if method in methods},
         "evaluation": {"start_states": N_EVAL, "start_seed": EVAL_SEED, "noise_seed": NOISE_SEED, "modes": MODES},
         "confidence_interval": "95 % Student-t interval over seeds (mean ± t_{0.975,n-1} sd/sqrt(n))",
         "versions": package_versions(PACKAGES),

@@ -88,6 +88,8 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if not any(item == "--methods" or item.startswith("--methods=") for item in argv):
         argv += ["--methods", *LEGACY_METHODS]
+    if not any(item.startswith(("--tasks", "--tasks-per-domain")) for item in argv):
+        argv += ["--tasks", "first"]  # what it compared: the first task of each domain
     args = compare.make_parser(prog="python -m sb3_xdomain.experiments.compare_ppo").parse_args(argv)
     try:
         comparison = compare.run(args)
