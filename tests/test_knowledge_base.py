@@ -376,6 +376,20 @@ def test_inconsistent_state_raises_and_keeps_the_target_unchanged():
     assert relaxed.objective() == pytest.approx(source.objective(), rel=1e-10)
 
 
+def test_a_state_with_a_negative_hessian_is_refused_even_with_matching_statistics():
+    """Issue 21: a file's Γ_t of −1000·I loaded (and trained) once its statistics were rebuilt to match it."""
+    source = filled_kb(seed=19)
+    state = source.state_dict()
+    dim = state["hessians"]["t0"].shape[0]
+    state["hessians"]["t0"] = -1000.0 * np.eye(dim)
+    target = filled_kb(seed=20)
+    reference = target.state_dict()
+    for strict in (True, False):  # strict=False rebuilds the statistics from the tasks: they then match Γ_t
+        with pytest.raises(ValueError, match=r"hessians\['t0'\] is not positive semi-definite"):
+            target.load_state_dict(state, strict=strict)
+        assert_states_equal(reference, target.state_dict())
+
+
 def test_copy_is_deep():
     kb = filled_kb(seed=17)
     snapshot = kb.copy()

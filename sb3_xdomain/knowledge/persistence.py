@@ -139,6 +139,12 @@ def _load_tasks(
         codes[t] = _array(state["codes"][t], (k,), f"codes[{t!r}]")
         if not np.allclose(hessians[t], hessians[t].T, rtol=0, atol=1e-8 * max(np.abs(hessians[t]).max(), 1e-300)):
             raise ValueError(f"hessians[{t!r}] is not symmetric")
+        # The rule `observe_task` applies (validation.checked_task_inputs): a state whose Γ_t it would refuse is not
+        # loaded either, even with statistics rebuilt to match it (eq. 5 is unbounded below with a negative Γ_t).
+        eigenvalues = np.linalg.eigvalsh(0.5 * (hessians[t] + hessians[t].T))
+        if eigenvalues[0] < -1e-10 * max(eigenvalues[-1], 0.0) or eigenvalues[-1] <= 0:
+            raise ValueError(f"hessians[{t!r}] is not positive semi-definite (eigenvalues in [{eigenvalues[0]:.3g}, "
+                             f"{eigenvalues[-1]:.3g}])")
     return {t: task_groups[t] for t in tasks}, alphas, hessians, codes
 
 
