@@ -62,6 +62,18 @@ def rewrite(source: pathlib.Path, target: pathlib.Path, edit) -> pathlib.Path:
     return target
 
 
+def set_data_entry(key: str, value: Any):
+    """An edit for :func:`rewrite`: the file's ``data`` entry with ``key`` set to ``value``."""
+
+    def edit(entries):
+        data = json.loads(entries["data"])
+        data[key] = value
+        entries["data"] = json.dumps(data).encode()
+        return entries
+
+    return edit
+
+
 # ------------------------------------------------------------------------------------------------ model files' keys
 @pytest.fixture(scope="module")
 def saved_file(tmp_path_factory) -> pathlib.Path:
@@ -75,13 +87,7 @@ def saved_file(tmp_path_factory) -> pathlib.Path:
 @pytest.mark.parametrize("key, value", [("save", 0.0), ("predict", 1), ("learn", "x"), ("n_rounds", 3),
                                         ("__class__", "x"), ("not_an_attribute", 1)])
 def test_a_data_entry_that_is_no_declared_attribute_is_refused(saved_file, tmp_path, key, value):
-    def edit(entries):
-        data = json.loads(entries["data"])
-        data[key] = value
-        entries["data"] = json.dumps(data).encode()
-        return entries
-
-    crafted = rewrite(saved_file, tmp_path / "crafted.zip", edit)
+    crafted = rewrite(saved_file, tmp_path / "crafted.zip", set_data_entry(key, value))
     with pytest.raises(CorruptModelFileError, match=key):
         CrossDomainPGELLA.load(crafted, env=stream())
 
@@ -301,13 +307,7 @@ def test_an_argument_is_checked_at_construction_with_a_clear_error(name, value, 
 @pytest.mark.parametrize("key, value, shown", [("horizon", 10**12, "GiB"), ("n_trajectories", 10**9, "GiB"),
                                                ("sigma", 0.0, "sigma"), ("seed", -1, "seed")])
 def test_a_setting_edited_into_a_file_is_checked_at_load(saved_file, tmp_path, key, value, shown):
-    def edit(entries):
-        data = json.loads(entries["data"])
-        data[key] = value
-        entries["data"] = json.dumps(data).encode()
-        return entries
-
-    crafted = rewrite(saved_file, tmp_path / "crafted.zip", edit)
+    crafted = rewrite(saved_file, tmp_path / "crafted.zip", set_data_entry(key, value))
     with pytest.raises(ValueError, match=shown):
         CrossDomainPGELLA.load(crafted, env=stream())
 
