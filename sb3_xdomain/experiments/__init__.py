@@ -28,7 +28,8 @@ IJCAI 2015, §7, and ``docs/``).
 - ``python -m sb3_xdomain.experiments.ablations``: the knowledge base's design choices, one at a time
   (:mod:`~sb3_xdomain.experiments.ablations`).
 
-The protocol itself, one seed at a time, is in :mod:`~sb3_xdomain.experiments.protocol`; the statistics in
+What the commands share (seed flags, start, cached seeds) is in :mod:`~sb3_xdomain.experiments.cli`; the
+protocol itself, one seed at a time, in :mod:`~sb3_xdomain.experiments.protocol`; the statistics in
 :mod:`~sb3_xdomain.experiments.results`; the figures in :mod:`~sb3_xdomain.experiments.figures`; the one evaluator
 of the comparisons in :mod:`~sb3_xdomain.experiments.evaluation`.
 """

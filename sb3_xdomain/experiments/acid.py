@@ -25,10 +25,7 @@ Writes ``acid.csv`` (``domain, method, n_trajectories, return_mean, ci_low, ci_h
 from __future__ import annotations
 
 import argparse
-import json
-import pathlib
 import sys
-import time
 from typing import Any
 
 import numpy as np
@@ -36,17 +33,15 @@ import numpy as np
 from sb3_xdomain.common.task_stream import MultiDomainTaskStream, Task
 from sb3_xdomain.envs import TaskSpec, make_paper_suite
 from sb3_xdomain.envs.transformed import TransformedObservationEnv, random_coordinates
+from sb3_xdomain.experiments.cli import add_seed_arguments, start_command
 from sb3_xdomain.experiments.config import (
-    add_config_arguments,
-    apply_overrides,
     hyperparams_of,
-    load_config,
     make_protocol,
 )
 from sb3_xdomain.experiments.heldout import mean_action_return
 from sb3_xdomain.experiments.protocol import Protocol, learn_until_all_seen, make_model
 from sb3_xdomain.experiments.results import t_interval, write_csv_atomic, write_text_atomic
-from sb3_xdomain.experiments.runner import add_runner_arguments, run_jobs
+from sb3_xdomain.experiments.runner import run_jobs
 
 ACID_METHODS = ("CrossDomainPGELLA", "CrossDomainPGELLA-alone", "PGELLA", "PG", "DomainMean")
 HEADER = ("domain", "method", "n_trajectories", "return_mean", "ci_low", "ci_high", "n_seeds")
@@ -139,27 +134,20 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m sb3_xdomain.experiments.acid", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--domain", default="CP")
-    parser.add_argument("--seeds", type=int, default=10)
-    parser.add_argument("--seed-offset", type=int, default=0)
-    add_runner_arguments(parser)
+    add_seed_arguments(parser, seeds=10, jobs_help="Worker processes.")
     parser.add_argument("--original-tasks", type=int, default=6)
     parser.add_argument("--family-tasks", type=int, default=2)
     parser.add_argument("--new-tasks", type=int, default=3)
     parser.add_argument("--n-extra", type=int, default=2)
     parser.add_argument("--n-values", type=int, nargs="+", default=[0, 10, 20])
-    add_config_arguments(parser)
     parser.add_argument("--n-trajectories", type=int, default=None)
-    parser.add_argument("--out", required=True)
     args = parser.parse_args(argv)
-    start = time.perf_counter()
-    out = pathlib.Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    config = apply_overrides(load_config(args.hyperparams), args.overrides)
+    run = start_command(args, argv)
+    out, config, seeds = run.out, run.config, run.seeds
     protocol = make_protocol(config, n_trajectories=args.n_trajectories, domains=[args.domain])
     settings = {"domain": args.domain, "original_tasks": args.original_tasks, "family_tasks": args.family_tasks,
                 "new_tasks": args.new_tasks, "n_extra": args.n_extra, "n_values": args.n_values,
                 "hyperparams": hyperparams_of(config), "protocol": protocol.as_dict()}
-    seeds = list(range(args.seed_offset, args.seed_offset + args.seeds))
     results = run_jobs(run_acid_seed, [{"seed": s, "settings": settings} for s in seeds], args.jobs, args.backend,
                        args.scheduler, description="seeds", verbose=False)
     values = np.stack([r.mean(axis=1) for r in results])  # (n_seeds, n_methods, n_values)
@@ -186,9 +174,7 @@ def main(argv: list[str] | None = None) -> int:
                                                "ci_high", "n_seeds"), paired)
     summary = "\n".join(lines) + "\n"
     write_text_atomic(out / "acid.md", summary)
-    write_text_atomic(out / "run.json", json.dumps({"settings": settings, "seeds": seeds,
-                                                    "wall_time_s": time.perf_counter() - start}, indent=2,
-                                                   default=str))
+    run.write_record({"command": run.command, "settings": settings, "seeds": seeds, "wall_time_s": run.wall_time()})
     print(summary)
     return 0
 

@@ -32,18 +32,17 @@ start's fraction of the limit).
 from __future__ import annotations
 
 import argparse
-import pathlib
 import sys
-import time
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import scipy.optimize
 
+from sb3_xdomain.experiments.cli import add_seed_arguments, start_command
 from sb3_xdomain.experiments.compare_tables import EVAL_SEED, N_EVAL
 from sb3_xdomain.experiments.results import t_interval, write_csv_atomic, write_text_atomic
-from sb3_xdomain.experiments.runner import add_runner_arguments, run_jobs
+from sb3_xdomain.experiments.runner import run_jobs
 
 #: The action weights ``r`` of the LQR starts (``Q = I``, ``R = r I``); the best on the return starts the search.
 ACTION_WEIGHTS: tuple[float, ...] = (1e-5, 1e-4, 1e-3, 1e-2, 1e-1, 1.0)
@@ -196,22 +195,18 @@ def make_parser(prog: str = "python -m sb3_xdomain.experiments.ceiling") -> argp
     """The command's flags."""
     parser = argparse.ArgumentParser(prog=prog, description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--seeds", type=int, default=3, help="Number of suite seeds.")
-    parser.add_argument("--seed-offset", type=int, default=0, help="First suite seed.")
+    add_seed_arguments(parser, seeds=3, seeds_help="Number of suite seeds.",
+                       jobs_help="Worker processes (one seed each).", config=False)
     parser.add_argument("--tasks-per-domain", type=int, default=3, help="Tasks of each domain (the suite's first).")
     parser.add_argument("--domains", nargs="+", default=None, help="Only these domains (default: all six).")
-    add_runner_arguments(parser, "Worker processes (one seed each).")
-    parser.add_argument("--out", required=True, help="Output folder.")
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``python -m sb3_xdomain.experiments.ceiling``."""
     args = make_parser().parse_args(argv)
-    start = time.perf_counter()
-    out = pathlib.Path(args.out).resolve()  # absolute before any job is sent (a Dask worker has its own cwd)
-    out.mkdir(parents=True, exist_ok=True)
-    seeds = list(range(args.seed_offset, args.seed_offset + args.seeds))
+    run = start_command(args, argv, config=False)
+    out, seeds = run.out, run.seeds
     jobs = [{"seed": s, "tasks_per_domain": args.tasks_per_domain, "domains": args.domains} for s in seeds]
     results = run_jobs(seed_ceilings, jobs, args.jobs, args.backend, args.scheduler, description="ceiling seeds")
     rows = [row for seed_rows in results for row in seed_rows]
@@ -219,7 +214,7 @@ def main(argv: list[str] | None = None) -> int:
     text = summary_markdown(rows)
     write_text_atomic(out / "ceiling.md", text)
     print(text)
-    print(f"Wrote {out} ({len(rows)} tasks, {time.perf_counter() - start:.0f} s).", file=sys.stderr)
+    print(f"Wrote {out} ({len(rows)} tasks, {run.wall_time():.0f} s).", file=sys.stderr)
     return 0
 
 

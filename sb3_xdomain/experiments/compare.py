@@ -62,6 +62,7 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_xdomain.cdpgella.callbacks import StopTrainingWhenAllTasksSeen
+from sb3_xdomain.experiments.cli import add_seed_arguments, start_command
 from sb3_xdomain.experiments.compare_tables import (  # noqa: F401 (part of this module's API)
     BASELINES,
     CACHE_VERSION,
@@ -90,19 +91,16 @@ from sb3_xdomain.experiments.compare_tables import (  # noqa: F401 (part of this
     write_outputs,
 )
 from sb3_xdomain.experiments.config import (
-    add_config_arguments,
-    apply_overrides,
     default_hyperparams_path,
     fingerprint,
     hyperparams_of,
-    load_config,
     make_protocol,
 )
 from sb3_xdomain.experiments.evaluation import Actor, batch_return, evaluate, linear_actor  # noqa: F401 (API)
 from sb3_xdomain.experiments.protocol import Protocol, make_model
 from sb3_xdomain.experiments.provenance import git_revision, package_versions
 from sb3_xdomain.experiments.results import write_text_atomic
-from sb3_xdomain.experiments.runner import add_runner_arguments, limit_threads, run_jobs
+from sb3_xdomain.experiments.runner import limit_threads, run_jobs
 from sb3_xdomain.experiments.single_task import run_baseline, run_ceiling, suite_specs
 
 #: What each ``--tasks`` compares: the first task of each domain, or every task of the suite.
@@ -327,11 +325,8 @@ def make_parser(prog: str = "python -m sb3_xdomain.experiments.compare") -> argp
     """The command's flags (``prog``: the name its help shows)."""
     parser = argparse.ArgumentParser(prog=prog, description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--seeds", type=int, default=3, help="Number of seeds (suite, order and learners' seeds).")
-    parser.add_argument("--seed-offset", type=int, default=0, help="First seed.")
-    add_runner_arguments(parser, "Worker processes (seeds and methods run in parallel).")
-    parser.add_argument("--out", required=True, help="Output folder.")
-    add_config_arguments(parser)
+    add_seed_arguments(parser, seeds=3, seeds_help="Number of seeds (suite, order and learners' seeds).",
+                       jobs_help="Worker processes (seeds and methods run in parallel).")
     parser.add_argument("--methods", nargs="+", choices=METHODS, default=list(DEFAULT_METHODS),
                         help="The methods to compare (CrossDomainPGELLA always runs: it sets the budgets). Default: "
                              + " ".join(DEFAULT_METHODS) + ".")
@@ -348,10 +343,8 @@ def make_parser(prog: str = "python -m sb3_xdomain.experiments.compare") -> argp
 
 def run(args: argparse.Namespace) -> Comparison:
     """Compute (or read from ``OUT/seeds``) every run the arguments ask for, then write the outputs."""
-    start = time.perf_counter()
-    out = pathlib.Path(args.out).resolve()  # absolute before any job is sent (a Dask worker has its own cwd)
-    out.mkdir(parents=True, exist_ok=True)
-    config = apply_overrides(load_config(args.hyperparams), args.overrides)
+    command = start_command(args, None)
+    out, config, seeds = command.out, command.config, command.seeds
     for key, value in (("domains", args.domains), ("n_trajectories", args.n_trajectories)):
         if value is not None:
             config["protocol"][key] = value
@@ -362,7 +355,6 @@ def run(args: argparse.Namespace) -> Comparison:
     if getattr(protocol, "name", "paper") != "paper":
         print(f"Warning: the hyperparameters ask for the {protocol.name!r} protocol; compare runs the paper's "
               "lifelong phase (no pre-training, whose steps the budgets would have to count).", file=sys.stderr)
-    seeds = list(range(args.seed_offset, args.seed_offset + args.seeds))
     methods = [m for m in METHODS if m == LIFELONG or m in args.methods]
     baselines = [m for m in methods if m not in (LIFELONG, ZERO)]  # the zero policy is the histories' first score
     result = Comparison(seeds=seeds, methods=methods)
@@ -386,7 +378,7 @@ def run(args: argparse.Namespace) -> Comparison:
                    for seed, method in todo]
     run_jobs(run_method, method_jobs, args.jobs, args.backend, args.scheduler, description="methods", verbose=False,
              on_result=lambda value: cache.keep_baseline(value["seed"], value["method"], value))
-    compute_time = time.perf_counter() - start
+    compute_time = command.wall_time()
     write_outputs(out, result, args.max_steps)
     info = {
         "arguments": vars(args),
@@ -407,10 +399,10 @@ def run(args: argparse.Namespace) -> Comparison:
         "run_wall_time_s": {f"{LIFELONG}_{s}": v["wall_time"] for s, v in result.lifelong.items()}
         | {f"{m}_{s}": v["wall_time"] for (s, m), v in result.baselines.items()},
         "compute_time_s": compute_time,
-        "wall_time_s": time.perf_counter() - start,
+        "wall_time_s": command.wall_time(),
     }
     info["git"] = git_revision()
-    write_text_atomic(out / "run.json", json.dumps(info, indent=2, default=str))
+    command.write_record(info)
     return result
 
 

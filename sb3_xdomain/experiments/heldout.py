@@ -65,19 +65,15 @@ from sb3_xdomain.cdpgella.cdpgella import CrossDomainPGELLA
 from sb3_xdomain.common.sampling import make_sampler
 from sb3_xdomain.common.task_stream import MultiDomainTaskStream, Task
 from sb3_xdomain.envs import heldout_specs
+from sb3_xdomain.experiments.cli import add_seed_arguments, run_cached_seeds, start_command
 from sb3_xdomain.experiments.config import (
-    add_config_arguments,
-    apply_overrides,
     check_n_values,
-    fingerprint,
     hyperparams_of,
-    load_config,
     make_protocol,
 )
 from sb3_xdomain.experiments.heldout_controls import descriptor_mean, own_policy, reference_policies
 from sb3_xdomain.experiments.protocol import Protocol, learn_until_all_seen, make_model, policy_gradient_curves
 from sb3_xdomain.experiments.results import atomic_path, t_interval, write_csv_atomic, write_text_atomic
-from sb3_xdomain.experiments.runner import add_runner_arguments, run_jobs
 
 #: The methods of ``heldout.csv``, in plotting order.
 HELDOUT_METHODS: tuple[str, ...] = ("CrossDomainPGELLA", "PGELLA", "PG", "DomainMean", "DomainMean-step",
@@ -439,11 +435,7 @@ def _write_run_info(path: pathlib.Path, run_info: dict[str, Any]) -> None:
 def make_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m sb3_xdomain.experiments.heldout", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--seeds", type=int, default=30, help="Number of seeds.")
-    parser.add_argument("--seed-offset", type=int, default=0, help="First seed.")
-    add_runner_arguments(parser, "Worker processes (seeds run in parallel).")
-    parser.add_argument("--out", required=True, help="Output folder.")
-    add_config_arguments(parser)
+    add_seed_arguments(parser, seeds=30)
     parser.add_argument("--suite-sizes", type=int, nargs="+", default=[3, 10],
                         help="Tasks per domain in the lifelong phase.")
     parser.add_argument("--heldout-per-domain", type=int, default=3, help="New tasks per domain.")
@@ -465,10 +457,8 @@ def main(argv: list[str] | None = None) -> int:
     from sb3_xdomain.experiments.provenance import git_revision, package_versions
 
     args = make_parser().parse_args(argv)
-    start = time.perf_counter()
-    out = pathlib.Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    config = apply_overrides(load_config(args.hyperparams), args.overrides)
+    run = start_command(args, argv)
+    out, config = run.out, run.config
     protocol = make_protocol(config, max_rounds=args.rounds_cap, n_trajectories=args.n_trajectories,
                              domains=args.domains)
     check_n_values(args.n_values)
@@ -476,17 +466,9 @@ def main(argv: list[str] | None = None) -> int:
                 "suite_sizes": list(args.suite_sizes), "heldout_per_domain": args.heldout_per_domain,
                 "n_values": list(args.n_values), "curve_iterations": args.curve_iterations,
                 "methods": list(HELDOUT_METHODS), "descriptor_mode": args.descriptor_mode}
-    key = fingerprint("heldout", settings)
-    seeds = list(range(args.seed_offset, args.seed_offset + args.seeds))
-    todo = [s for s in seeds if _load_seed(_seed_path(out, s), key) is None]
-    if not args.quiet:
-        print(f"held-out tasks: {len(todo)} seed(s) to run, {len(seeds) - len(todo)} cached", file=sys.stderr)
-    jobs = [{"seed": s, "settings": settings, "path": str(_seed_path(out, s)), "key": key} for s in todo]
-    run_jobs(_run_and_cache, jobs, args.jobs, args.backend, args.scheduler, description="held-out seeds",
-             verbose=not args.quiet)
-    results = [_load_seed(_seed_path(out, s), key) for s in seeds]
-    if any(r is None for r in results):
-        raise RuntimeError(f"a seed is missing from {out / 'seeds'}")
+    results, todo = run_cached_seeds(run, args, "heldout", settings, _seed_path, _load_seed, _run_and_cache,
+                                     "held-out seeds")
+    seeds = run.seeds
     returns = _per_domain(results, "returns")  # type: ignore[arg-type]
     curves = _per_domain(results, "curves")  # type: ignore[arg-type]
     for s, size in enumerate(args.suite_sizes):
@@ -504,8 +486,8 @@ def main(argv: list[str] | None = None) -> int:
     write_text_atomic(out / "heldout.md", summary)
     if not args.no_plots:
         plot_heldout(returns, args.n_values, len(seeds), out / "heldout.png")
-    wall_time = time.perf_counter() - start
-    run_info = {"command": [sys.argv[0], *(argv if argv is not None else sys.argv[1:])], "seeds": seeds,
+    wall_time = run.wall_time()
+    run_info = {"command": run.command, "seeds": seeds,
                 "jobs": args.jobs, "settings": settings, "seeds_computed": todo, "versions": package_versions(),
                 "git": git_revision(), "wall_time_s": wall_time,
                 "seed_wall_time_s": {str(s): r.wall_time for s, r in zip(seeds, results, strict=True)},  # type: ignore[union-attr]

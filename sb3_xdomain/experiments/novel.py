@@ -52,19 +52,15 @@ from sb3_xdomain.common.suites import make_suite_stream
 from sb3_xdomain.common.task_stream import MultiDomainTaskStream, Task
 from sb3_xdomain.envs.transformed import random_coordinates
 from sb3_xdomain.experiments.acid import family_factory
+from sb3_xdomain.experiments.cli import add_seed_arguments, run_cached_seeds, start_command
 from sb3_xdomain.experiments.config import (
-    add_config_arguments,
-    apply_overrides,
     check_n_values,
-    fingerprint,
     hyperparams_of,
-    load_config,
     make_protocol,
 )
 from sb3_xdomain.experiments.heldout import heldout_specs, mean_action_return
 from sb3_xdomain.experiments.protocol import Protocol, learn_until_all_seen, make_model
 from sb3_xdomain.experiments.results import atomic_path, t_interval, write_csv_atomic, write_text_atomic
-from sb3_xdomain.experiments.runner import add_runner_arguments, run_jobs
 
 #: The methods of ``novel.csv``; ``Oracle`` only on the acid families.
 NOVEL_METHODS: tuple[str, ...] = ("CrossDomainPGELLA", "CrossDomainPGELLA-paper", "PG", "Oracle")
@@ -319,11 +315,7 @@ def summary_markdown(returns: dict[str, np.ndarray], n_values: Sequence[int]) ->
 def make_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m sb3_xdomain.experiments.novel", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--seeds", type=int, default=30, help="Number of seeds.")
-    parser.add_argument("--seed-offset", type=int, default=0, help="First seed.")
-    add_runner_arguments(parser, "Worker processes (seeds run in parallel).")
-    parser.add_argument("--out", required=True, help="Output folder.")
-    add_config_arguments(parser)
+    add_seed_arguments(parser, seeds=30)
     parser.add_argument("--tasks-per-domain", type=int, default=3, help="Tasks per known domain.")
     parser.add_argument("--new-tasks", type=int, default=3, help="New tasks per novel domain.")
     parser.add_argument("--n-values", type=int, nargs="+", default=list(N_VALUES), help="Trajectories seen.")
@@ -339,10 +331,8 @@ def make_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``python -m sb3_xdomain.experiments.novel``."""
     args = make_parser().parse_args(argv)
-    start = time.perf_counter()
-    out = pathlib.Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    config = apply_overrides(load_config(args.hyperparams), args.overrides)
+    run = start_command(args, argv)
+    out, config = run.out, run.config
     protocol = make_protocol(config, n_trajectories=args.n_trajectories, domains=args.domains)
     check_n_values(args.n_values)
     unknown = set(args.acid) - set(ACID_FAMILIES)
@@ -352,25 +342,17 @@ def main(argv: list[str] | None = None) -> int:
                 "tasks_per_domain": args.tasks_per_domain, "new_tasks": args.new_tasks, "n_values": args.n_values,
                 "n_extra": args.n_extra, "novel_domains": list(args.novel_domains or protocol.domains),
                 "acid_families": list(args.acid), "methods": list(NOVEL_METHODS)}
-    key = fingerprint("novel", settings)
-    seeds = list(range(args.seed_offset, args.seed_offset + args.seeds))
-    todo = [s for s in seeds if _load_seed(_seed_path(out, s), key) is None]
-    jobs = [{"seed": s, "settings": settings, "path": str(_seed_path(out, s)), "key": key} for s in todo]
-    run_jobs(_run_and_cache, jobs, args.jobs, args.backend, args.scheduler, description="novel-domain seeds",
-             verbose=not args.quiet)
-    results = [_load_seed(_seed_path(out, s), key) for s in seeds]
-    if any(r is None for r in results):
-        raise RuntimeError(f"a seed is missing from {out / 'seeds'}")
+    results, todo = run_cached_seeds(run, args, "novel", settings, _seed_path, _load_seed, _run_and_cache,
+                                     "novel-domain seeds")
+    seeds = run.seeds
     returns = per_domain(results)  # type: ignore[arg-type]
     write_csv_atomic(out / "novel.csv", HEADER, novel_rows(returns, chosen_sources(results), args.n_values))  # type: ignore[arg-type]
     write_csv_atomic(out / "novel_paired.csv", PAIRED_HEADER, paired_rows(returns, args.n_values))
     write_csv_atomic(out / "novel_sources.csv", SOURCES_HEADER, source_rows(results))  # type: ignore[arg-type]
     summary = summary_markdown(returns, args.n_values)
     write_text_atomic(out / "novel.md", summary)
-    write_text_atomic(out / "run.json", json.dumps({
-        "command": [sys.argv[0], *(argv if argv is not None else sys.argv[1:])], "seeds": seeds,
-        "seeds_computed": todo, "settings": settings, "wall_time_s": time.perf_counter() - start}, indent=2,
-        default=str))
+    run.write_record({"command": run.command, "seeds": seeds, "seeds_computed": todo, "settings": settings,
+                      "wall_time_s": run.wall_time()})
     if not args.quiet:
         print(summary)
     return 0

@@ -16,19 +16,18 @@ the per-seed slopes) and ``run.json``.
 from __future__ import annotations
 
 import argparse
-import json
-import pathlib
 import sys
-import time
 from typing import Any
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_xdomain.common.suites import make_suite_stream
-from sb3_xdomain.experiments.config import apply_overrides, hyperparams_of, load_config, make_protocol
+from sb3_xdomain.experiments.cli import add_seed_arguments, start_command
+from sb3_xdomain.experiments.config import hyperparams_of, make_protocol
 from sb3_xdomain.experiments.protocol import make_model
-from sb3_xdomain.experiments.results import t_interval, write_csv_atomic, write_text_atomic
+from sb3_xdomain.experiments.results import t_interval, write_csv_atomic
+from sb3_xdomain.experiments.runner import run_jobs
 
 QUANTITIES = ("delta_L", "delta_psi")
 
@@ -72,23 +71,18 @@ def log_log_slope(values: np.ndarray, skip: int) -> float:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m sb3_xdomain.experiments.stability", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--seeds", type=int, default=5)
-    parser.add_argument("--seed-offset", type=int, default=0)
+    add_seed_arguments(parser, seeds=5)
     parser.add_argument("--tasks-per-domain", type=int, default=20)
     parser.add_argument("--domains", nargs="+", default=["SM", "DM", "CP", "DCP", "Bike", "HC"])
     parser.add_argument("--skip", type=int, default=10, help="Rounds left out of the fit (the first tasks).")
-    parser.add_argument("--hyperparams", default=None)
-    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE")
-    parser.add_argument("--out", required=True)
     args = parser.parse_args(argv)
-    start = time.perf_counter()
-    out = pathlib.Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    hyperparams = hyperparams_of(apply_overrides(load_config(args.hyperparams), args.overrides))
-    seeds = list(range(args.seed_offset, args.seed_offset + args.seeds))
+    run = start_command(args, argv)
+    out, hyperparams, seeds = run.out, hyperparams_of(run.config), run.seeds
     rows, slopes = [], {name: [] for name in QUANTITIES}
-    for seed in seeds:
-        deltas = run_stability_seed(seed, hyperparams, args.tasks_per_domain, tuple(args.domains))
+    jobs = [{"seed": seed, "hyperparams": hyperparams, "tasks_per_domain": args.tasks_per_domain,
+             "domains": tuple(args.domains)} for seed in seeds]
+    for seed, deltas in zip(seeds, run_jobs(run_stability_seed, jobs, args.jobs, args.backend, args.scheduler,
+                                            description="stability seeds", verbose=False), strict=True):
         for t, (delta_l, delta_psi) in enumerate(deltas, start=1):
             rows.append((seed, t, delta_l, delta_psi))
         for q, name in enumerate(QUANTITIES):
@@ -100,9 +94,8 @@ def main(argv: list[str] | None = None) -> int:
         slope_rows.append((name, float(mean), float(low), float(high), len(seeds)))
     write_csv_atomic(out / "stability_slopes.csv", ("quantity", "slope_mean", "ci_low", "ci_high", "n_seeds"),
                      slope_rows)
-    info = {"command": [sys.argv[0], *(argv if argv is not None else sys.argv[1:])], "seeds": seeds,
-            "slopes_per_seed": slopes, "wall_time_s": time.perf_counter() - start, "settings": vars(args)}
-    write_text_atomic(out / "run.json", json.dumps(info, indent=2, default=str))
+    run.write_record({"command": run.command, "seeds": seeds, "slopes_per_seed": slopes,
+                      "wall_time_s": run.wall_time(), "settings": vars(args)})
     for row in slope_rows:
         print(f"{row[0]}: log-log slope {row[1]:+.2f} [{row[2]:+.2f}, {row[3]:+.2f}] over {row[4]} seeds")
     return 0
