@@ -382,8 +382,8 @@ class CrossDomainPGELLA(LifelongAlgorithm):
     def collect_round(self, task: Task) -> dict[str, Any]:
         """
         One round on ``task``: :meth:`sample_round` then :meth:`record_round`. Either it completes or it raises and
-        the model (its knowledge, task records, counters and random generator) is as before; the stream has
-        handed out the task either way.
+        the model (its knowledge, task records, counters and random generator) is as before (the draw of ``task``
+        from the stream is the caller's: :meth:`learn` puts the stream back too).
         """
         assert self._rng is not None
         rng_state = copy.deepcopy(self._rng.bit_generator.state)
@@ -441,10 +441,6 @@ class CrossDomainPGELLA(LifelongAlgorithm):
             raise
 
     # ------------------------------------------------------------------ what-if rounds
-    _SNAPSHOT_ATTRIBUTES = ("knowledge", "_task_info", "_pending_basis_groups", "_pending_reencode",
-                            "ep_info_buffer", "num_timesteps", "_rng", "n_trajectories", "_last_round",
-                            "_novel_starts")
-
     def adapt(
         self, task: Task, n_trajectories: int | None = None, rng: np.random.Generator | int | None = None
     ) -> np.ndarray:
@@ -468,8 +464,10 @@ class CrossDomainPGELLA(LifelongAlgorithm):
             return self.knowledge.theta(task.name).copy()
         if n == 0 and (self.novel_domain_start != "aligned" or task.group in self.knowledge.groups):
             return self.start_weights(task)
-        saved = {name: copy.deepcopy(getattr(self, name)) for name in self._SNAPSHOT_ATTRIBUTES}
-        saved_sigma = self.policy.current_sigma
+        # The rollback of learn's rounds (it copies what the round changes, not every task's record and the whole
+        # knowledge), taken around the what-if round and always put back.
+        saved = self._round_snapshot(task, self._current_progress_remaining)
+        saved_n = self.n_trajectories
         try:
             self._quiet_rounds = True
             self._rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng or 0)
@@ -483,9 +481,8 @@ class CrossDomainPGELLA(LifelongAlgorithm):
             self.reencode_pending_tasks()
             return self.knowledge.theta(task.name).copy()
         finally:
-            for name, value in saved.items():
-                setattr(self, name, value)
-            self.policy.current_sigma = saved_sigma
+            self._restore_round(saved)
+            self.n_trajectories = saved_n
             if task.name not in self._task_info:
                 self._samplers.pop(task.name, None)  # a task met only here keeps no sampler
             self._quiet_rounds = False

@@ -11,7 +11,6 @@ provides the round (:meth:`collect_round`), the knowledge (``knowledge``: a
 
 from __future__ import annotations
 
-import copy
 import io
 import pathlib
 import time
@@ -36,6 +35,7 @@ from sb3_xdomain.cdpgella.callbacks import (
 from sb3_xdomain.cdpgella.environments import resolve_task_stream
 from sb3_xdomain.cdpgella.persistence import load_model, save_model
 from sb3_xdomain.cdpgella.policies import TaskPolicy
+from sb3_xdomain.cdpgella.rollback import RoundRollback
 from sb3_xdomain.cdpgella.sb3_interface import SB3Interface
 from sb3_xdomain.cdpgella.tasks import bind_to_stream, learned_policy, new_record, resolve_name, starting_policy
 from sb3_xdomain.common.sampling import TrajectorySampler, make_sampler
@@ -44,7 +44,7 @@ from sb3_xdomain.common.task_stream import MultiDomainTaskStream, Task
 SelfLifelongAlgorithm = TypeVar("SelfLifelongAlgorithm", bound="LifelongAlgorithm")
 
 
-class LifelongAlgorithm(SB3Interface, BaseAlgorithm):
+class LifelongAlgorithm(RoundRollback, SB3Interface, BaseAlgorithm):
     """
     The SB3 side of a lifelong learner over a task stream (see the module docstring). Not used on its own.
 
@@ -181,7 +181,10 @@ class LifelongAlgorithm(SB3Interface, BaseAlgorithm):
         n_trajectories``: callbacks' ``on_step`` is called once per step of the N trajectories (so SB3's
         ``EvalCallback(eval_freq=...)`` and ``CheckpointCallback(save_freq=...)`` count as with N envs), and the
         knowledge-base callbacks act at the end of each round. A budget that is not a whole number of rounds is
-        rounded up (with a warning).
+        rounded up (with a warning). A round completes or leaves nothing: if any of it raises (the environment, the
+        base learner, the knowledge base, R0, the logging, a callback or its save), the model and the stream's
+        position are as before the round, so that calling ``learn`` again after a transient failure continues as
+        the uninterrupted run would have.
 
         :param total_timesteps: The total number of environment steps to learn from.
         :param callback: Callback(s) called every round (after the knowledge-base callbacks).
@@ -199,23 +202,28 @@ class LifelongAlgorithm(SB3Interface, BaseAlgorithm):
         self._warn_partial_round(total_timesteps)
         callback.on_training_start(locals(), globals())
         while self.num_timesteps < total_timesteps:
-            progress = self._current_progress_remaining
-            self._update_current_progress_remaining(self.num_timesteps, total_timesteps)
-            callback.on_rollout_start()
-            task = self.task_stream.next_task()
-            self._take_successes(task)  # episodes run between rounds (evaluations) are not the round's
-            before = self._round_snapshot(task, progress)
-            self._deferred_saves = []  # what callbacks save during the round, written once it is complete
+            # A round completes or leaves nothing: the window covers all of it, from the progress and the stream's
+            # draw (the stream's position is saved with the model, and a learn called again after a transient
+            # failure then continues as the uninterrupted run) to R0, the logging, the callbacks and their saves.
+            progress, stream_state = self._current_progress_remaining, self.task_stream.get_state()
+            before = None
             try:
+                self._update_current_progress_remaining(self.num_timesteps, total_timesteps)
+                callback.on_rollout_start()
+                task = self.task_stream.next_task()
+                self._take_successes(task)  # episodes run between rounds (evaluations) are not the round's
+                before = self._round_snapshot(task, progress)
+                self._deferred_saves = []  # what callbacks save during the round, written once it is complete
                 keep_going = self._learn_round(task, callback, log_interval)
                 saves, self._deferred_saves = self._deferred_saves, None
                 for arguments in saves:
                     self.save(*arguments)
             except BaseException:
-                # A round completes or leaves no trace (the stream has handed the task out all the same): the
-                # window covers all of it, R0, the logging, the callbacks and their saves included.
                 self._deferred_saves = None
-                self._restore_round(before)
+                if before is not None:
+                    self._restore_round(before)
+                self._current_progress_remaining = progress
+                self.task_stream.set_state(stream_state)
                 raise
             if not keep_going:
                 break
@@ -239,72 +247,6 @@ class LifelongAlgorithm(SB3Interface, BaseAlgorithm):
                 self.logger.record("rollout/success_rate", safe_mean(list(self.ep_success_buffer)))
             self.dump_logs()
         return keep_going
-
-    #: What a round changes besides the knowledge and the round's task record (put back by :meth:`_restore_round`
-    #: when a round fails). Each is small: counters, the pending lists (a group or task once), SB3's bounded
-    #: episode buffers (a round only appends to them) and the last round (replaced, not changed).
-    _ROUND_STATE = ("_pending_basis_groups", "_pending_reencode", "ep_info_buffer", "ep_success_buffer",
-                    "num_timesteps", "_n_updates", "_last_round", "_last_sample", "_novel_starts")
-
-    def _round_snapshot(self, task: Task, progress: float) -> dict[str, Any]:
-        """
-        What :meth:`_restore_round` needs to undo a round on ``task``, at a cost that does not grow with the tasks
-        learned: a round changes, adds or drops only its own task's record and R0 (the other records and the
-        zero-policy returns stay as they are), so only those are copied, and the dicts holding them are kept by
-        reference (a callback that replaces one, as ``set_parameters`` does, is undone by putting the old one back).
-
-        :param task: The round's task.
-        :param progress: ``_current_progress_remaining`` before the round.
-        """
-        state = {name: copy.copy(getattr(self, name)) for name in self._ROUND_STATE}
-        records = self._task_info
-        state["task_records"] = (records, task.name, copy.deepcopy(records.get(task.name)))
-        present = "_zero_policy_returns" in self.__dict__
-        zero_returns = self.__dict__.get("_zero_policy_returns")
-        had_zero = zero_returns is not None and task.name in zero_returns
-        state["zero_returns"] = (present, zero_returns, had_zero, zero_returns[task.name] if had_zero else None)
-        state["progress"] = progress
-        state["sigma"] = self.policy.current_sigma
-        state["learner"] = {name: getattr(self.base_learner, name) for name in ("learning_rate", "sigma_reference")
-                            if hasattr(self.base_learner, name)}
-        logger = getattr(self, "_logger", None)
-        state["logger"] = None if logger is None else (
-            logger, dict(logger.name_to_value), dict(logger.name_to_count), dict(logger.name_to_excluded))
-        state["rng"] = copy.deepcopy(self._rng.bit_generator.state)
-        state["knowledge"] = self.knowledge.snapshot()
-        return state
-
-    def _restore_round(self, state: dict[str, Any]) -> None:
-        for name in self._ROUND_STATE:
-            setattr(self, name, state[name])
-        records, name, record = state["task_records"]
-        self._task_info = records
-        if record is None:
-            records.pop(name, None)
-        else:
-            records[name] = record
-        present, zero_returns, had_zero, zero = state["zero_returns"]
-        if not present:
-            self.__dict__.pop("_zero_policy_returns", None)
-        else:
-            self._zero_policy_returns = zero_returns
-        if zero_returns is not None and had_zero:
-            zero_returns[name] = zero
-        elif zero_returns is not None:
-            zero_returns.pop(name, None)
-        self._current_progress_remaining = state["progress"]
-        self.policy.current_sigma = state["sigma"]
-        for attribute, value in state["learner"].items():
-            setattr(self.base_learner, attribute, value)
-        if state["logger"] is not None:
-            logger, values, counts, excluded = state["logger"]
-            self._logger = logger
-            for target, saved in ((logger.name_to_value, values), (logger.name_to_count, counts),
-                                  (logger.name_to_excluded, excluded)):
-                target.clear()
-                target.update(saved)
-        self._rng.bit_generator.state = state["rng"]
-        self.knowledge.restore(state["knowledge"])
 
     def _step_callbacks(self, callback: BaseCallback, task: Task) -> bool:
         """
