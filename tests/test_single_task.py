@@ -269,4 +269,25 @@ def test_parameters_of_a_compiled_policy_load():
     model.learn(4 * 50)
     params = model.get_parameters()
     params["policy"] = {f"_orig_mod.{key}": value for key, value in params["policy"].items()}
-    model.set_parameters(params, exact_match=True)
+    other = PG("LinearGaussianPolicy", gym.make("xdomain/SimpleMass-v0"), n_trajectories=4, seed=1)
+    other.learn(4 * 50)
+    assert not all(th.equal(a, b) for a, b in zip(other.policy.state_dict().values(),
+                                                   model.policy.state_dict().values(), strict=True))
+    other.set_parameters(params, exact_match=True)
+    assert other.policy.state_dict().keys() == model.policy.state_dict().keys()
+    for key, value in model.policy.state_dict().items():
+        assert th.equal(other.policy.state_dict()[key], value), key
+
+
+def test_the_learners_table_measures_sb3_contribs_ars_beside_the_learners():
+    from sb3_xdomain.experiments.learners import SB3_CONTRIB_ARS, compare_learners, summary_table
+
+    # 4 × 4 × 50 = 800 steps: the 16 episodes of one update of sb3-contrib's default ARS (n_delta = 8).
+    rows = compare_learners(["ars"], seeds=[0], rounds=4, n_trajectories=4)
+    contrib = [row for row in rows if row["learner"] == SB3_CONTRIB_ARS]
+    ours = [row for row in rows if row["learner"] == "ars"]
+    assert len(contrib) == len(ours) == 6
+    for mine, theirs in zip(ours, contrib, strict=True):
+        assert theirs["task"] == mine["task"] and theirs["zero"] == pytest.approx(mine["zero"])
+        assert 0 < theirs["steps"] <= 4 * 4 * 50 and np.isfinite(theirs["final"])
+    assert SB3_CONTRIB_ARS in summary_table(rows).splitlines()[0]

@@ -161,7 +161,7 @@ def test_ars_samples_deterministic_perturbations(paired):
     [TrustRegionNAC(max_kl=0.05), TrustRegionNAC(max_kl=0.05, estimator="fisher"), ARS(learning_rate=0.1, noise=0.1)],
     ids=["trnac-enac", "trnac-fisher", "ars"],
 )
-def test_new_learners_improve_small_tasks(learner):
+def test_trust_region_and_random_search_improve_small_tasks(learner):
     # SM and DM tasks of suite seed 0, 3 rounds of 40 trajectories from θ = 0, three sampling seeds each.
     for spec in first_tasks(0)[:2]:
         for seed in range(3):

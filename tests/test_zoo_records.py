@@ -279,5 +279,12 @@ def test_check_log_folder_refuses_what_rl_zoo3_would_run(tmp_path, algo, content
 
 
 def test_check_log_folder_accepts_rl_zoo3s_plain_settings(tmp_path):
-    (tmp_path / "config.yml").write_text(yaml.dump(OrderedDict(normalize="dict(norm_obs=True, clip_obs=10.0)")))
-    check_log_folder(str(tmp_path), "ppo")
+    config = yaml.dump(OrderedDict(normalize="dict(norm_obs=True, clip_obs=10.0)"))
+    (tmp_path / "config.yml").write_text(config)
+    assert check_log_folder(str(tmp_path), "ppo") is None
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["config.yml"]
+    assert (tmp_path / "config.yml").read_text() == config
+    # The same folder is refused once it holds something rl-zoo3 would run: the acceptance depends on the content.
+    (tmp_path / "config.yml").write_text(yaml.dump(OrderedDict(normalize="__import__('os').getcwd()")))
+    with pytest.raises(UnsafeLogFolderError):
+        check_log_folder(str(tmp_path), "ppo")

@@ -41,9 +41,8 @@ def linear_actor(weights: np.ndarray, use_bias: bool) -> Callable[[np.ndarray], 
 
 
 DEFAULT_LEARNERS = ("enac:learning_rate=0.025668225990466444",)
-# sb3-contrib ARS (LinearPolicy, default hyperparameters) at the same steps on the first task of each domain, as
-# reported in the brief of this comparison (not re-measured here).
-ARS_SB3_CONTRIB = {"SM": -128.0, "DM": -196.0, "CP": -586.0, "DCP": -1280.0, "Bike": -327.0, "HC": -351.0}
+#: The column of sb3-contrib's ``ARS("LinearPolicy")`` with its defaults, measured beside the learners.
+SB3_CONTRIB_ARS = "ARS (sb3-contrib)"
 
 
 def _literal(text: str) -> Any:
@@ -131,10 +130,24 @@ def first_tasks(seed: int, horizon: int = 50) -> list[Any]:
     return [type(s)(s.name, s.domain, s.env_id, {**s.kwargs, "horizon": horizon}) for s in specs]
 
 
+def sb3_contrib_ars(spec: Any, steps: int, seed: int) -> dict[str, Any]:
+    """sb3-contrib's ``ARS("LinearPolicy")`` with its defaults on one task alone for ``steps`` environment steps
+    (``experiments.single_task``, as ``compare`` runs it): the mean-action return of its policy when it had spent
+    them, on the same start states as :func:`run_learner`'s."""
+    from sb3_xdomain.experiments.single_task import learn_alone
+
+    history = learn_alone("ARS", spec, steps, seed)
+    spent = [row for row in history if row[0] <= steps]
+    return {"final": spent[-1][1], "zero": history[0][1], "steps": int(spent[-1][0]), "sigma": [],
+            "batch_returns": []}
+
+
 def compare_learners(
-    learners: Sequence[str], seeds: Sequence[int], rounds: int = 4, n_trajectories: int = 100, sigma: float = 1.0
+    learners: Sequence[str], seeds: Sequence[int], rounds: int = 4, n_trajectories: int = 100, sigma: float = 1.0,
+    with_sb3_contrib: bool = True,
 ) -> list[dict[str, Any]]:
-    """One row per seed, domain and learner (see :func:`run_learner`); the learners given as ``NAME[:k=v,...]``."""
+    """One row per seed, domain and learner (see :func:`run_learner`); the learners given as ``NAME[:k=v,...]``;
+    with ``with_sb3_contrib`` also sb3-contrib's ARS at the same steps (:func:`sb3_contrib_ars`)."""
     factories = [parse_learner(text) for text in learners]
     rows = []
     for seed in seeds:
@@ -142,14 +155,18 @@ def compare_learners(
             for text, factory in factories:
                 outcome = run_learner(spec, factory(), rounds, n_trajectories, sigma, seed=seed)
                 rows.append({"seed": seed, "domain": spec.domain, "task": spec.name, "learner": text, **outcome})
+            if with_sb3_contrib:
+                outcome = sb3_contrib_ars(spec, rounds * n_trajectories * spec.kwargs["horizon"], seed)
+                rows.append({"seed": seed, "domain": spec.domain, "task": spec.name, "learner": SB3_CONTRIB_ARS,
+                             **outcome})
     return rows
 
 
-def summary_table(rows: Sequence[dict[str, Any]], reference: dict[str, float] | None = None) -> str:
+def summary_table(rows: Sequence[dict[str, Any]]) -> str:
     """Markdown: the mean final return over the seeds per domain (rows) and learner (columns), and the zero policy."""
     domains = list(dict.fromkeys(row["domain"] for row in rows))
     learners = list(dict.fromkeys(row["learner"] for row in rows))
-    header = ["domain", "zero", *learners] + (["ARS (sb3-contrib)"] if reference else [])
+    header = ["domain", "zero", *learners]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for domain in domains:
         mine = [row for row in rows if row["domain"] == domain]
@@ -157,8 +174,6 @@ def summary_table(rows: Sequence[dict[str, Any]], reference: dict[str, float] | 
         cells = [domain, f"{zero:.0f}"]
         for learner in learners:
             cells.append(f"{np.mean([row['final'] for row in mine if row['learner'] == learner]):.0f}")
-        if reference:
-            cells.append(f"{reference.get(domain, float('nan')):.0f}")
         lines.append("| " + " | ".join(cells) + " |")
     # One score across domains: the mean over domains of (final − zero) / |zero|, the improvement over θ = 0.
     cells = ["gain", ""]
@@ -167,8 +182,6 @@ def summary_table(rows: Sequence[dict[str, Any]], reference: dict[str, float] | 
             (row["final"] - row["zero"]) / abs(row["zero"]) for row in rows if row["learner"] == learner
         ]
         cells.append(f"{100 * np.mean(gains):+.0f} %")
-    if reference:
-        cells.append("")
     lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -234,6 +247,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--rounds", type=int, default=4)
     parser.add_argument("--n-trajectories", type=int, default=100)
     parser.add_argument("--sigma", type=float, default=1.0)
+    parser.add_argument("--no-sb3-contrib", action="store_true", help="skip sb3-contrib's ARS column")
     parser.add_argument("--out", type=pathlib.Path, default=None, help="write learners.csv here")
     parser.add_argument("--lifelong", default=None, metavar="NAME[:k=v,...]",
                         help="instead: this learner inside CrossDomainPGELLA (lifelong_check) on --seeds")
@@ -254,8 +268,8 @@ def main(argv: Sequence[str] | None = None) -> None:
         print(f"\n{len(lifelong)} rows in {time.perf_counter() - start:.0f} s", file=sys.stderr)
         return
     rows = compare_learners(args.learner or list(DEFAULT_LEARNERS), _seeds(args.seeds), args.rounds,
-                            args.n_trajectories, args.sigma)
-    print(summary_table(rows, ARS_SB3_CONTRIB))
+                            args.n_trajectories, args.sigma, with_sb3_contrib=not args.no_sb3_contrib)
+    print(summary_table(rows))
     print(f"\n{len(rows)} runs in {time.perf_counter() - start:.0f} s", file=sys.stderr)
     if args.out is not None:
         import csv
