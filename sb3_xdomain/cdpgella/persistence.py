@@ -15,7 +15,6 @@ or damaged file raises a ``ValueError`` that says what is wrong, never SB3's ``K
 from __future__ import annotations
 
 import io
-import json
 import pathlib
 import zipfile
 from typing import Any
@@ -31,8 +30,11 @@ from sb3_xdomain.cdpgella.hyperparameters import (
     split_hyperparameters,
 )
 from sb3_xdomain.common.serialization import (
+    MAX_DATA_BYTES,
     CorruptModelFileError,
     UnsafeModelFileError,
+    parse_json,
+    read_bounded,
     read_model_zip,
     write_model_zip,
 )
@@ -75,7 +77,8 @@ def _plain_data(path: Path) -> dict[str, Any]:
     elif isinstance(path, str | pathlib.Path) and not pathlib.Path(path).exists():
         path = pathlib.Path(str(path) + ".zip")  # as the reading did: "run" may be "run.zip" (SB3)
     with zipfile.ZipFile(path) as archive:  # type: ignore[arg-type]
-        data = json.loads(archive.read("data"))
+        # read_model_zip has read this entry within the same bounds before it found the pickles
+        data = parse_json(read_bounded(archive, "data", _label(path), MAX_DATA_BYTES), "its 'data' entry")
     if isinstance(path, io.BufferedIOBase):
         path.seek(0)
     return data if isinstance(data, dict) else {}

@@ -18,6 +18,8 @@ from typing import Any
 import numpy as np
 import torch as th
 
+from sb3_xdomain.common.serialization import parse_json
+
 #: The key of the JSON skeleton of a flattened state.
 META_KEY = "meta"
 _TENSOR = "__tensor__"  # marks where a tensor goes in the skeleton
@@ -71,10 +73,10 @@ def tensor_json(tensor: Any, what: str) -> Any:
     """The inverse of :func:`json_tensor`."""
     if not isinstance(tensor, th.Tensor) or tensor.dtype != th.uint8 or tensor.ndim != 1:
         raise ValueError(f"{what} is not a uint8 tensor of JSON text (from get_parameters).")
-    try:
-        return json.loads(bytes(tensor.cpu().numpy().tobytes()).decode())
-    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as error:  # RecursionError: nested too deep
-        raise ValueError(f"{what} is not a uint8 tensor of JSON text (from get_parameters): {error!r}") from error
+    try:  # bounded in values and depth: the skeleton is walked recursively below, and a file may be crafted
+        return parse_json(tensor.cpu().numpy().tobytes(), what)
+    except ValueError as error:
+        raise ValueError(f"{what} is not a uint8 tensor of JSON text (from get_parameters): {error}") from error
 
 
 def flatten_state(state: Mapping[str, Any]) -> dict[str, th.Tensor]:

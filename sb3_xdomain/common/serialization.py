@@ -17,6 +17,7 @@ import pathlib
 import pickle
 import platform
 import re
+import struct
 import tempfile
 import time
 import zipfile
@@ -40,13 +41,21 @@ _BIT_GENERATORS = frozenset({"PCG64", "PCG64DXSM", "MT19937", "Philox", "SFC64"}
 _SCHEDULES = {FloatSchedule: ("float", ("value_schedule",)), ConstantSchedule: ("constant", ("val",)),
               LinearSchedule: ("linear", ("start", "end", "end_fraction"))}
 _SCHEDULE_KINDS = {kind: (cls, fields) for cls, (kind, fields) in _SCHEDULES.items()}
-#: Reading a file is bounded before anything is inflated: the ``data`` entry (settings, task records, buffers: kilobytes
-#: to a few megabytes for any real model) may hold at most MAX_DATA_BYTES, and an entry above MAX_PLAIN_ENTRY_BYTES may
-#: inflate at most MAX_INFLATION times its stored size (this package writes its entries stored, uncompressed; a
-#: deflate bomb inflates a thousandfold). Deeper JSON than Python's recursion limit is reported as corrupt.
-MAX_DATA_BYTES = 256 * 2**20
-MAX_PLAIN_ENTRY_BYTES = 64 * 2**20
+#: Reading a file is bounded before anything is inflated, so that loading any file peaks at most at twice what its
+#: declared arrays need plus 100 MB (issue 21). The ``data`` entry holds settings, task records and
+#: buffers, no large array (those are tensor entries): kilobytes to a few megabytes for any real model, so it may hold
+#: at most MAX_DATA_BYTES and MAX_JSON_VALUES values (an empty list costs 56 bytes parsed from 3 bytes of text: the
+#: count, not the size, bounds what parsing takes), nested at most MAX_JSON_DEPTH deep. A ``.pth`` entry may declare no
+#: more bytes than the records its own zip directory lists (at most MAX_TENSOR_RECORDS, uncompressed as torch.save
+#: writes them), and an entry above MAX_PLAIN_ENTRY_BYTES may inflate at most MAX_INFLATION times its stored size (this
+#: package writes its entries stored; a deflate bomb inflates a thousandfold).
+MAX_DATA_BYTES = 16 * 2**20
+MAX_JSON_VALUES = 2**19
+MAX_JSON_DEPTH = 100
+MAX_TENSOR_RECORDS = 2**17
+MAX_PLAIN_ENTRY_BYTES = 16 * 2**20
 MAX_INFLATION = 100
+_RECORD_OVERHEAD = 256  # bytes a torch.save record may take beyond its data and name: headers, alignment padding
 STALE_AFTER_S = 3600.0  # age (s) after which a temporary is abandoned even if its writer lives (big saves are slow)
 # A writer's pid says whether it lives only in its own host and pid namespace (the folder may be shared): tag both.
 _PID_NAMESPACE = os.stat("/proc/self/ns/pid").st_ino if os.path.exists("/proc/self/ns/pid") else 0
@@ -222,11 +231,18 @@ def _open_for_reading(path_or_file: PathOrFile) -> tuple[str, IO[bytes], bool]:
     raise FileNotFoundError(errno.ENOENT, f"No saved model at {given!r} (tried {' and '.join(candidates)})", given)
 
 
-def read_bounded(archive: zipfile.ZipFile, name: str, label: str, limit: int | None = None) -> bytes:
+def read_bounded(archive: zipfile.ZipFile, name: str, label: str, limit: int | None = None,
+                 tensor_file: bool = False) -> bytes:
     """
     An entry of a model zip, read only if what it declares is within bounds (:data:`MAX_DATA_BYTES` and the others),
     and never more than it declares.
 
+    :param archive: The model zip.
+    :param name: The entry.
+    :param label: How the error messages name the file.
+    :param limit: The most bytes it may declare (``None``: only the inflation bound).
+    :param tensor_file: Whether it is a ``torch.save`` file: it may then declare no more than the records its own
+        zip directory lists, checked on a stream before it is read (:func:`_check_tensor_entry`).
     :raises CorruptModelFileError: For an entry over its bound, naming it and the sizes.
     """
     info = archive.getinfo(name)
@@ -237,6 +253,8 @@ def read_bounded(archive: zipfile.ZipFile, name: str, label: str, limit: int | N
         problem = (f"its entry {name!r} would inflate {info.compress_size:,} stored bytes into {info.file_size:,} "
                    f"(more than {MAX_INFLATION}x: a decompression bomb)")
     else:
+        if tensor_file:
+            _check_tensor_entry(archive, info, label)
         with archive.open(info) as entry:
             raw = entry.read(bound + 1)
         if len(raw) <= bound:
@@ -245,11 +263,93 @@ def read_bounded(archive: zipfile.ZipFile, name: str, label: str, limit: int | N
     raise CorruptModelFileError(label, problem)
 
 
+def parse_json(text: bytes | str, what: str, max_values: int = MAX_JSON_VALUES) -> Any:
+    """
+    JSON text as data, bounded: at most ``max_values`` values (counted before parsing, from the separators and
+    brackets: what parsing allocates follows the count, not the length) nested at most :data:`MAX_JSON_DEPTH` deep.
+
+    :param text: The JSON text.
+    :param what: How the error messages name it.
+    :param max_values: The most values it may hold.
+    :raises ValueError: For text that is no JSON, holds too many values or is nested too deep, naming the bound.
+    """
+    raw = text.encode() if isinstance(text, str) else text
+    values = sum(raw.count(mark) for mark in (b",", b":", b"[", b"{")) + 1  # an upper bound (strings may hold marks)
+    if values > max_values:
+        raise ValueError(f"{what} holds up to {values:,} JSON values, more than the {max_values:,} it may hold")
+    try:
+        parsed = json.loads(raw)
+    except RecursionError as error:  # the C parser's own bound: far deeper than MAX_JSON_DEPTH
+        raise ValueError(f"{what} is JSON nested deeper than {MAX_JSON_DEPTH} levels") from error
+    except (UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise ValueError(f"{what} is not JSON text: {error}") from error
+    level: list[tuple[Any, int]] = [(parsed, 1)]  # iterative: a recursive walk would hit the limit it checks
+    while level:
+        value, depth = level.pop()
+        if depth > MAX_JSON_DEPTH:
+            raise ValueError(f"{what} is JSON nested deeper than {MAX_JSON_DEPTH} levels")
+        items = value.values() if isinstance(value, dict) else value if isinstance(value, list) else ()
+        level.extend((item, depth + 1) for item in items if isinstance(item, dict | list))
+    return parsed
+
+
+def _directory_counts(entry: IO[bytes], size: int) -> tuple[int, int]:
+    """The record count and directory size a zip stream's end record declares (its zip64 one where present)."""
+    tail_size = min(size, 22 + 2**16)  # the end record, after at most a 64 KiB comment
+    entry.seek(size - tail_size)
+    tail = entry.read(tail_size)
+    at = tail.rfind(b"PK\x05\x06")
+    if at < 0 or len(tail) - at < 22:
+        raise zipfile.BadZipFile("no end of central directory record")
+    count, directory_size = struct.unpack("<HL", tail[at + 10:at + 16])
+    locator = tail.rfind(b"PK\x06\x07", 0, at)
+    if locator >= 0 and at - locator == 20:  # zip64: the counts are in the record the locator points to
+        (offset,) = struct.unpack("<Q", tail[locator + 8:locator + 16])
+        entry.seek(offset)
+        record = entry.read(56)
+        if len(record) == 56 and record[:4] == b"PK\x06\x06":
+            count, directory_size = struct.unpack("<32xQQ", record[:48])
+    return count, directory_size
+
+
+def _check_tensor_entry(archive: zipfile.ZipFile, info: zipfile.ZipInfo, label: str) -> None:
+    """
+    Refuse a ``.pth`` entry that declares more bytes than the records its own zip directory lists (torch.save writes
+    a zip of uncompressed records), read as a stream: nothing of it is held in memory but its directory. An entry of
+    another format (torch's legacy one) may hold :data:`MAX_PLAIN_ENTRY_BYTES`.
+
+    :raises CorruptModelFileError: Naming the entry and the sizes.
+    """
+    with archive.open(info) as entry:
+        if entry.read(4) != b"PK\x03\x04":  # torch's legacy format (or a pickle): no directory to bound it by
+            if info.file_size <= MAX_PLAIN_ENTRY_BYTES:
+                return  # small enough to read whole; torch.load(weights_only=True) decides what it is
+            raise CorruptModelFileError(label, f"its entry {info.filename!r} is no torch.save zip file and declares "
+                                        f"{info.file_size:,} bytes, more than the {MAX_PLAIN_ENTRY_BYTES:,} such an "
+                                        "entry may hold")
+        count, directory_size = _directory_counts(entry, info.file_size)
+        if count > MAX_TENSOR_RECORDS or directory_size > MAX_TENSOR_RECORDS * (46 + 2 * _RECORD_OVERHEAD):
+            raise CorruptModelFileError(label, f"its entry {info.filename!r} lists {count:,} records in a directory of "
+                                        f"{directory_size:,} bytes, more than the {MAX_TENSOR_RECORDS:,} it may hold")
+        records = zipfile.ZipFile(entry).infolist()
+    compressed = [record.filename for record in records if record.compress_type != zipfile.ZIP_STORED]
+    if compressed:
+        raise CorruptModelFileError(label, f"its entry {info.filename!r} holds compressed records {compressed[:3]}, "
+                                    "which torch.save never writes")
+    needed = sum(record.file_size + 2 * len(record.filename) + _RECORD_OVERHEAD for record in records) + 2**16 + 22
+    if info.file_size > needed:
+        raise CorruptModelFileError(label, f"its entry {info.filename!r} declares {info.file_size:,} bytes, more than "
+                                    f"the {needed:,} its {len(records)} tensor records account for")
+
+
 def _read_data(archive: zipfile.ZipFile, label: str, custom_objects: dict[str, Any] | None, classes: Classes,
                allow_pickle_code_execution: bool) -> dict[str, Any]:
     names = archive.namelist()
-    text = read_bounded(archive, "data", label, MAX_DATA_BYTES).decode("utf-8") if "data" in names else "null"
-    parsed = json.loads(text)
+    raw = read_bounded(archive, "data", label, MAX_DATA_BYTES) if "data" in names else b"null"
+    try:
+        parsed = parse_json(raw, "its 'data' entry")
+    except ValueError as error:
+        raise CorruptModelFileError(label, str(error)) from error
     if not isinstance(parsed, dict):
         raise CorruptModelFileError(label, "it has no 'data' entry holding a JSON object")
     custom = custom_objects or {}
@@ -262,7 +362,8 @@ def _read_data(archive: zipfile.ZipFile, label: str, custom_objects: dict[str, A
             "file, so nothing was loaded. Only for a file you trust (e.g. one you saved with an older version), pass "
             "allow_pickle_code_execution=True, which runs that code, or replace those entries with custom_objects.")
     # The caller opted in: SB3 unpickles the top-level entries (nested ones stay dicts, as in SB3).
-    unpickled = json_to_data(text, custom_objects=custom_objects) if pickled else {}
+    unpickled = json_to_data(raw.decode("utf-8"), custom_objects=custom_objects) if pickled else {}
+    del raw  # what the text took is free before the values are decoded
     data: dict[str, Any] = {}
     for key, item in parsed.items():
         if key in custom:
@@ -277,7 +378,7 @@ def _read_data(archive: zipfile.ZipFile, label: str, custom_objects: dict[str, A
 def _read_tensors(archive: zipfile.ZipFile, label: str, device: th.device) -> tuple[dict[str, Any], Any]:
     params: dict[str, Any] = {}
     for entry in (name for name in archive.namelist() if os.path.splitext(name)[1] == ".pth"):
-        raw = read_bounded(archive, entry, label)
+        raw = read_bounded(archive, entry, label, tensor_file=True)
         try:  # weights_only always: a .pth is a pickle too, and only tensors and plain containers may come out of it
             params[os.path.splitext(entry)[0]] = th.load(io.BytesIO(raw), map_location=device, weights_only=True)
         except pickle.UnpicklingError as error:
