@@ -19,16 +19,21 @@ from typing import Any
 from tqdm.auto import tqdm
 
 BACKENDS = ("loky", "dask")
-#: The destinations of the commands' output folders, made absolute once parsed (:func:`add_runner_arguments`).
-OUTPUT_DESTINATIONS = ("out",)
+#: The destinations of the paths the jobs write or read (the output folder; tune's base configuration), made absolute
+#: once parsed (:func:`add_runner_arguments`).
+OUTPUT_DESTINATIONS = ("out", "base")
+#: The destinations of storage addresses the jobs open (tune's Optuna ``--storage``): a journal file (no ``://``) or
+#: an SQLite URL with a relative file is made absolute; another database URL names a server and is kept.
+STORAGE_DESTINATIONS = ("storage",)
+_SQLITE = "sqlite:///"
 
 
 def add_runner_arguments(parser: argparse.ArgumentParser, jobs_help: str = "Worker processes.") -> None:
     """
-    Add ``--jobs``, ``--backend`` and ``--scheduler`` to an experiment's command line, and make its ``--out``
-    absolute once parsed (whether it is added before or after these): the jobs name the files they write from it,
-    and a Dask worker would read a relative path from its own working directory, so the client would not find what
-    the workers wrote.
+    Add ``--jobs``, ``--backend`` and ``--scheduler`` to an experiment's command line, and make its ``--out`` (and
+    the other paths the jobs are given: :data:`OUTPUT_DESTINATIONS`, :data:`STORAGE_DESTINATIONS`) absolute once
+    parsed (whether they are added before or after these): a Dask worker would read a relative path from its own
+    working directory, so the client would not find what the workers wrote, nor the workers what the client named.
     """
     parser.add_argument("--jobs", type=int, default=1, help=jobs_help)
     parser.add_argument("--backend", choices=BACKENDS, default="loky",
@@ -47,12 +52,34 @@ def add_runner_arguments(parser: argparse.ArgumentParser, jobs_help: str = "Work
 
 
 def absolute_outputs(namespace: argparse.Namespace) -> argparse.Namespace:
-    """Make the output folders of parsed arguments (:data:`OUTPUT_DESTINATIONS`) absolute, keeping their type."""
+    """
+    Make the paths of parsed arguments (:data:`OUTPUT_DESTINATIONS`) absolute, keeping their type, and the files of
+    storage addresses (:data:`STORAGE_DESTINATIONS`).
+    """
     for name in OUTPUT_DESTINATIONS:
         value = getattr(namespace, name, None)
         if isinstance(value, str | os.PathLike) and not os.path.isabs(value):
             setattr(namespace, name, type(value)(os.path.abspath(value)))
+    for name in STORAGE_DESTINATIONS:
+        value = getattr(namespace, name, None)
+        if isinstance(value, str):
+            setattr(namespace, name, absolute_storage(value))
     return namespace
+
+
+def absolute_storage(address: str) -> str:
+    """
+    A storage address whose file is named absolutely: a journal file's path (no ``://``), or an SQLite URL's file
+    (``sqlite:///study.db`` → ``sqlite:////…/study.db``; SQLAlchemy reads three slashes as relative, four as
+    absolute). Another URL (a database server, an in-memory SQLite) is returned as it is.
+    """
+    if "://" not in address:
+        return os.path.abspath(address)
+    if address.startswith(_SQLITE):
+        path = address[len(_SQLITE):]
+        if path and not path.startswith(("/", ":memory:")) and not path.startswith("?"):
+            return _SQLITE + os.path.abspath(path)
+    return address
 
 
 def limit_threads() -> None:
