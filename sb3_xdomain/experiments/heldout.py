@@ -73,7 +73,13 @@ from sb3_xdomain.experiments.config import (
 )
 from sb3_xdomain.experiments.heldout_controls import descriptor_mean, own_policy, reference_policies
 from sb3_xdomain.experiments.protocol import Protocol, learn_until_all_seen, make_model, policy_gradient_curves
-from sb3_xdomain.experiments.results import atomic_path, t_interval, write_csv_atomic, write_text_atomic
+from sb3_xdomain.experiments.results import (
+    atomic_path,
+    relative_gain,
+    t_interval,
+    write_csv_atomic,
+    write_text_atomic,
+)
 
 #: The methods of ``heldout.csv``, in plotting order.
 HELDOUT_METHODS: tuple[str, ...] = ("CrossDomainPGELLA", "PGELLA", "PG", "DomainMean", "DomainMean-step",
@@ -341,7 +347,7 @@ def catastrophe_rows(results: Sequence[HeldoutSeedResult], suite_sizes: Sequence
                 for method in ZERO_SHOT_METHODS:
                     start = np.concatenate([r.returns[s, HELDOUT_METHODS.index(method), columns, position]
                                             for r in results])
-                    shortfall = (zero - start) / np.abs(zero)
+                    shortfall = -relative_gain(start, zero)
                     rows.append((size, domain, method, n_values[position], int(np.sum(shortfall > CATASTROPHE_MARGIN)),
                                  shortfall.size, float(shortfall.max())))
     return rows

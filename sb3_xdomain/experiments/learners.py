@@ -31,6 +31,7 @@ import numpy as np
 
 from sb3_xdomain.common.sampling import make_sampler, policy_features
 from sb3_xdomain.experiments.compare import batch_return  # the same 100 start states as the comparison
+from sb3_xdomain.experiments.results import relative_gain
 from sb3_xdomain.learners import BaseLearner
 from sb3_xdomain.learners.natural_gradient import sampling_sigma
 
@@ -179,7 +180,7 @@ def summary_table(rows: Sequence[dict[str, Any]]) -> str:
     cells = ["gain", ""]
     for learner in learners:
         gains = [
-            (row["final"] - row["zero"]) / abs(row["zero"]) for row in rows if row["learner"] == learner
+            relative_gain(row["final"], row["zero"]) for row in rows if row["learner"] == learner
         ]
         cells.append(f"{100 * np.mean(gains):+.0f} %")
     lines.append("| " + " | ".join(cells) + " |")

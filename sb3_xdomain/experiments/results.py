@@ -148,10 +148,15 @@ def domain_curves(results: Sequence[SeedResult]) -> dict[str, dict[str, np.ndarr
     return {d: {m: np.stack(v) for m, v in methods.items()} for d, methods in out.items()}
 
 
+def relative_gain(value: Any, base: Any) -> Any:
+    """``(value − base) / |base|``: a return's gain over a reference return in units of the reference's size (the
+    paper's jumpstart and every "gain" of the experiments; arrays element-wise)."""
+    return (value - base) / np.abs(base)
+
+
 def jumpstart_values(curves: dict[str, np.ndarray], method: str, baseline: str = "PG") -> np.ndarray:
     """Per-seed jumpstart of ``method`` over ``baseline``, (R_method(0) − R_PG(0)) / |R_PG(0)| (paper Fig. 2d)."""
-    base = curves[baseline][:, 0]
-    return (curves[method][:, 0] - base) / np.abs(base)
+    return relative_gain(curves[method][:, 0], curves[baseline][:, 0])
 
 
 def auc_values(curves: dict[str, np.ndarray], method: str, n_iterations: int = AUC_ITERATIONS) -> np.ndarray:

@@ -64,7 +64,7 @@ from sb3_xdomain.experiments.config import (
     parse_value,
 )
 from sb3_xdomain.experiments.protocol import run_lifelong_seed
-from sb3_xdomain.experiments.results import domain_curves, write_text_atomic
+from sb3_xdomain.experiments.results import domain_curves, relative_gain, write_text_atomic
 from sb3_xdomain.experiments.runner import add_runner_arguments, run_jobs
 
 DEFAULT_SUITE_SEEDS = (1000, 1001, 1002)
@@ -131,7 +131,7 @@ def score(
             values = []
             for result in results:
                 pg = result.curves[result.methods.index("PG"), np.asarray(result.domains) == domain]
-                values.append((pg[:, :eval_iterations].mean(axis=1) - pg[:, 0]) / np.abs(pg[:, 0]))
+                values.append(relative_gain(pg[:, :eval_iterations].mean(axis=1), pg[:, 0]))
             improvement = np.concatenate(values)
             terms.append(np.clip(improvement, -1, 1).mean())
             parts[f"improvement/{domain}"] = float(np.median(improvement))
@@ -139,9 +139,9 @@ def score(
     per_domain = domain_curves(results)
     for domain, methods_curves in per_domain.items():
         ours, pg = methods_curves[method], methods_curves["PG"]
-        jump = (ours[:, 0] - pg[:, 0]) / np.abs(pg[:, 0])
+        jump = relative_gain(ours[:, 0], pg[:, 0])
         auc_ours, auc_pg = ours[:, :eval_iterations].sum(axis=1), pg[:, :eval_iterations].sum(axis=1)
-        gain = (auc_ours - auc_pg) / np.abs(auc_pg)
+        gain = relative_gain(auc_ours, auc_pg)
         terms.append(0.5 * np.clip(jump, -1, 1) + 0.5 * np.clip(gain, -1, 1))
         parts[f"jumpstart/{domain}"] = float(jump.mean())
         parts[f"auc_gain/{domain}"] = float(gain.mean())
