@@ -17,9 +17,13 @@ from __future__ import annotations
 import io
 import pathlib
 import zipfile
+from collections import deque
+from collections.abc import Callable
 from typing import Any
 
+import numpy as np
 import torch as th
+from gymnasium import spaces
 from stable_baselines3.common.type_aliases import GymEnv
 from stable_baselines3.common.utils import check_for_correct_spaces, get_device
 from stable_baselines3.common.vec_env.patch_gym import _convert_space
@@ -44,10 +48,31 @@ from sb3_xdomain.learners import BASE_LEARNERS
 SAVE_FORMAT_VERSION = 2
 
 Path = str | pathlib.Path | io.BufferedIOBase
-#: Attributes a saved model holds that a model built with ``_init_setup_model=False`` and no env lacks: the spaces and
-#: ``n_envs`` (set from an env), ``lr_schedule`` (set by the setup) and R0 (measured on first use).
-SAVED_LATE_ATTRIBUTES = ("observation_space", "action_space", "n_envs", "lr_schedule", "_zero_policy_returns")
-
+_INT = (int, np.integer)
+_REAL = (int, float, np.integer, np.floating)
+_NONE = (type(None),)
+_SCHEDULE = (*_REAL, Callable)  # a number or a schedule (SB3's classes from a file; any callable with the opt-in)
+#: Every attribute a model file may set, with the kinds its value may have: ``load`` sets these and no other (an
+#: entry named ``save`` or ``predict`` would shadow the method: a ``save`` that writes nothing). An attribute added to
+#: the algorithms that ``save`` should keep must be added here (tests/test_saved_attributes.py checks that the lists
+#: agree). The spaces and ``n_envs`` come from an env, ``lr_schedule`` from the setup, R0 from its first use.
+SAVED_ATTRIBUTES: dict[str, tuple[type, ...]] = {
+    "_current_progress_remaining": _REAL, "_episode_num": _INT, "_last_episode_starts": (np.ndarray, *_NONE),
+    "_last_obs": (np.ndarray, dict, *_NONE), "_last_original_obs": (np.ndarray, dict, *_NONE),
+    "_last_round": (dict, *_NONE), "_n_updates": _INT, "_num_timesteps_at_start": _INT, "_own_task_spaces": (bool,),
+    "_pending_basis_groups": (list,), "_pending_reencode": (list,), "_rng": (np.random.Generator, *_NONE),
+    "_save_format_version": _INT, "_stats_window_size": _INT, "_stream_state": (dict, *_NONE), "_task_info": (dict,),
+    "_total_timesteps": _INT, "_zero_policy_returns": (dict,), "action_noise": _NONE, "action_space": (spaces.Space,),
+    "base_learner_kwargs": (dict,), "base_learner_name": (str,), "ep_info_buffer": (deque, *_NONE),
+    "ep_success_buffer": (deque, *_NONE), "horizon": (*_INT, *_NONE), "initial_weights": (dict,),
+    "knowledge_base_kwargs": (dict,), "knowledge_sharing": (str,), "learning_rate": _SCHEDULE,
+    "lr_schedule": (Callable,), "n_envs": _INT, "n_trajectories": _INT, "new_task_start": (str,),
+    "novel_domain_kwargs": (dict,), "novel_domain_start": (str,), "num_timesteps": _INT,
+    "observation_space": (spaces.Space,), "policy_class": (type,), "policy_kwargs": (dict,), "reencode_every": _INT,
+    "rollout_from": (str,), "sde_sample_freq": _INT, "seed": (*_INT, *_NONE), "sigma": _SCHEDULE,
+    "start_check": (*_SCHEDULE, *_NONE), "start_time": _REAL, "tensorboard_log": (str, *_NONE),
+    "update_every": _INT, "use_sde": (bool,), "verbose": _INT,
+}
 
 def save_model(model: Any, path: Path, exclude: Any = None, include: Any = None) -> None:
     """
@@ -121,22 +146,28 @@ def convert_release_01_settings(data: dict[str, Any]) -> None:
     data["base_learner_kwargs"] = {**nested.get("base_learner_kwargs", {}), **(data.get("base_learner_kwargs") or {})}
 
 
-def check_declared_attributes(model: Any, data: dict[str, Any], label: str) -> None:
+def check_saved_attributes(cls: type, data: dict[str, Any], label: str, ignored: Any = ()) -> None:
     """
-    Refuse ``data`` entries that are not attributes of the model's class: ``load`` sets each entry as an instance
-    attribute, so an entry named ``save`` or ``predict`` would shadow the method (a ``save`` that writes nothing).
-    The declared attributes are those of a freshly built ``model`` and :data:`SAVED_LATE_ATTRIBUTES`.
+    Refuse ``data`` entries that are not in :data:`SAVED_ATTRIBUTES` (``ignored`` ones aside: runtime state that
+    ``load`` drops unread), or whose value is not of a kind listed there.
 
-    :raises CorruptModelFileError: Naming the entries that are not declared.
+    :raises CorruptModelFileError: Naming the entries and what to do.
     """
-    declared = set(model.__dict__).union(SAVED_LATE_ATTRIBUTES)
-    unknown = sorted(key for key in data if key not in declared)
+    unknown = sorted(key for key in data if key not in SAVED_ATTRIBUTES and key not in ignored)
     if unknown:
-        shadowed = [key for key in unknown if hasattr(type(model), key)]
-        detail = f"its data has entries {unknown} that are not attributes of {type(model).__name__}"
+        shadowed = [key for key in unknown if hasattr(cls, key)]
+        detail = (f"its data has entries {unknown} that are not attributes of {cls.__name__} that a file may set "
+                  "(sb3_xdomain.cdpgella.persistence.SAVED_ATTRIBUTES lists them)")
         if shadowed:
-            detail += f" ({shadowed} would replace the class's own methods or properties)"
+            detail += f"; {shadowed} would replace the class's own methods or properties"
         raise CorruptModelFileError(label, detail)
+    for key, value in data.items():
+        kinds = SAVED_ATTRIBUTES.get(key)
+        # bool is an int to isinstance: a count or a number must not be True
+        if kinds is not None and (not isinstance(value, kinds) or (type(value) is bool and bool not in kinds)):
+            allowed = " or ".join(getattr(kind, "__name__", str(kind)) for kind in kinds)
+            raise CorruptModelFileError(label, f"its data entry {key!r} is {value!r:.80} ({type(value).__name__}), "
+                                        f"where {cls.__name__} keeps {allowed}")
 
 
 def load_model(
@@ -169,6 +200,10 @@ def load_model(
     for key in ("observation_space", "action_space"):
         if key not in data:
             raise ValueError(f"{path!r} lacks the model's {key}: the file is truncated or corrupt.")
+    convert_release_01_settings(data)
+    # What the model is built from, checked before it is (the rest once the model says what it never reads).
+    check_saved_attributes(cls, {key: data[key] for key in SAVED_ATTRIBUTES if key in data}, _label(path))
+    for key in ("observation_space", "action_space"):
         data[key] = _convert_space(data[key])
     if env is not None:
         env = cls._wrap_env(env, data.get("verbose", 0))  # type: ignore[attr-defined]
@@ -176,12 +211,15 @@ def load_model(
         if force_reset:
             data["_last_obs"] = None
         data["n_envs"] = env.num_envs
-    convert_release_01_settings(data)
     model = cls(policy=data["policy_class"], env=env, device=device, _init_setup_model=False)
     # What save never writes (the env, the logger, a round's pending saves, ...) is rebuilt, never read from a file.
     excluded = set(model._excluded_save_params())
+    check_saved_attributes(cls, data, _label(path), ignored=excluded)
     data = {key: value for key, value in data.items() if key not in excluded}
-    check_declared_attributes(model, data, _label(path))
+    unknown = sorted(set(kwargs) - set(SAVED_ATTRIBUTES))
+    if unknown:  # what load sets from its keyword arguments, as SB3 does: attributes of the file only
+        raise ValueError(f"load() got {unknown}, which are not saved attributes of {cls.__name__} (sb3_xdomain."
+                         "cdpgella.persistence.SAVED_ATTRIBUTES lists those it may set).")
     model.__dict__.update(data)
     model.__dict__.update(kwargs)
     try:
