@@ -129,3 +129,17 @@ def run_cached_seeds(
         raise RuntimeError(f"seed(s) {missing} are missing from {run.out / 'seeds'} after the run: a worker wrote "
                            "elsewhere or its file could not be read back; run the command again to recompute them.")
     return results, todo
+
+
+def add_protocol_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add ``--domains``, ``--n-trajectories`` (shorter protocols, for tests and quick looks) and ``--quiet``."""
+    parser.add_argument("--domains", nargs="+", default=None, help="The suite's domains (default: all six).")
+    parser.add_argument("--n-trajectories", type=int, default=None, help="Trajectories per lifelong round.")
+    parser.add_argument("--quiet", action="store_true", help="Print nothing but errors.")
+
+
+def report(summary: str, out: pathlib.Path, wall_time: float, quiet: bool, detail: str = "") -> None:
+    """Print a command's summary and where it wrote it (nothing with ``quiet``)."""
+    if not quiet:
+        print(summary)
+        print(f"Wrote {out} in {wall_time:.0f} s{f' ({detail})' if detail else ''}.")

@@ -65,7 +65,7 @@ from sb3_xdomain.cdpgella.cdpgella import CrossDomainPGELLA
 from sb3_xdomain.common.sampling import make_sampler
 from sb3_xdomain.common.task_stream import MultiDomainTaskStream, Task
 from sb3_xdomain.envs import heldout_specs
-from sb3_xdomain.experiments.cli import add_seed_arguments, run_cached_seeds, start_command
+from sb3_xdomain.experiments import cli
 from sb3_xdomain.experiments.config import (
     check_n_values,
     hyperparams_of,
@@ -441,7 +441,7 @@ def _write_run_info(path: pathlib.Path, run_info: dict[str, Any]) -> None:
 def make_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m sb3_xdomain.experiments.heldout", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_seed_arguments(parser, seeds=30)
+    cli.add_seed_arguments(parser, seeds=30)
     parser.add_argument("--suite-sizes", type=int, nargs="+", default=[3, 10],
                         help="Tasks per domain in the lifelong phase.")
     parser.add_argument("--heldout-per-domain", type=int, default=3, help="New tasks per domain.")
@@ -451,10 +451,8 @@ def make_parser() -> argparse.ArgumentParser:
     parser.add_argument("--descriptor-mode", choices=("zero_shot", "coupled"), default=DESCRIPTOR_MODE,
                         help="descriptor_mode of CrossDomainPGELLA-descriptor (docs/prior.md).")
     parser.add_argument("--rounds-cap", type=int, default=None, help="At most this many lifelong rounds.")
-    parser.add_argument("--n-trajectories", type=int, default=None, help="Trajectories per lifelong round.")
-    parser.add_argument("--domains", nargs="+", default=None, help="Domains (default: all six).")
+    cli.add_protocol_arguments(parser)
     parser.add_argument("--no-plots", action="store_true", help="Skip heldout.png.")
-    parser.add_argument("--quiet", action="store_true", help="Print nothing but errors.")
     return parser
 
 
@@ -463,7 +461,7 @@ def main(argv: list[str] | None = None) -> int:
     from sb3_xdomain.experiments.provenance import git_revision, package_versions
 
     args = make_parser().parse_args(argv)
-    run = start_command(args, argv)
+    run = cli.start_command(args, argv)
     out, config = run.out, run.config
     protocol = make_protocol(config, max_rounds=args.rounds_cap, n_trajectories=args.n_trajectories,
                              domains=args.domains)
@@ -472,7 +470,7 @@ def main(argv: list[str] | None = None) -> int:
                 "suite_sizes": list(args.suite_sizes), "heldout_per_domain": args.heldout_per_domain,
                 "n_values": list(args.n_values), "curve_iterations": args.curve_iterations,
                 "methods": list(HELDOUT_METHODS), "descriptor_mode": args.descriptor_mode}
-    results, todo = run_cached_seeds(run, args, "heldout", settings, _seed_path, _load_seed, _run_and_cache,
+    results, todo = cli.run_cached_seeds(run, args, "heldout", settings, _seed_path, _load_seed, _run_and_cache,
                                      "held-out seeds")
     seeds = run.seeds
     returns = _per_domain(results, "returns")  # type: ignore[arg-type]
@@ -499,9 +497,7 @@ def main(argv: list[str] | None = None) -> int:
                 "seed_wall_time_s": {str(s): r.wall_time for s, r in zip(seeds, results, strict=True)},  # type: ignore[union-attr]
                 "returns": "mean-action return on 100 fixed start states of each new task"}
     _write_run_info(out / "run.json", run_info)
-    if not args.quiet:
-        print(summary)
-        print(f"Wrote {out} in {wall_time:.0f} s.")
+    cli.report(summary, out, wall_time, args.quiet)
     return 0
 
 

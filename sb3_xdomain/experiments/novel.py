@@ -51,8 +51,8 @@ from sb3_xdomain.cdpgella.novel_domains import align_novel_task
 from sb3_xdomain.common.suites import make_suite_stream
 from sb3_xdomain.common.task_stream import MultiDomainTaskStream, Task
 from sb3_xdomain.envs.transformed import random_coordinates
+from sb3_xdomain.experiments import cli
 from sb3_xdomain.experiments.acid import family_factory
-from sb3_xdomain.experiments.cli import add_seed_arguments, run_cached_seeds, start_command
 from sb3_xdomain.experiments.config import (
     check_n_values,
     hyperparams_of,
@@ -315,23 +315,21 @@ def summary_markdown(returns: dict[str, np.ndarray], n_values: Sequence[int]) ->
 def make_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m sb3_xdomain.experiments.novel", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_seed_arguments(parser, seeds=30)
+    cli.add_seed_arguments(parser, seeds=30)
     parser.add_argument("--tasks-per-domain", type=int, default=3, help="Tasks per known domain.")
     parser.add_argument("--new-tasks", type=int, default=3, help="New tasks per novel domain.")
     parser.add_argument("--n-values", type=int, nargs="+", default=list(N_VALUES), help="Trajectories seen.")
     parser.add_argument("--n-extra", type=int, default=2, help="Irrelevant features of the acid families.")
-    parser.add_argument("--domains", nargs="+", default=None, help="The suite's domains (default: all six).")
+    cli.add_protocol_arguments(parser)
     parser.add_argument("--novel-domains", nargs="+", default=None, help="Met as novel (default: every domain).")
     parser.add_argument("--acid", nargs="*", default=list(ACID_FAMILIES), help="Acid families met first.")
-    parser.add_argument("--n-trajectories", type=int, default=None, help="Trajectories per lifelong round.")
-    parser.add_argument("--quiet", action="store_true", help="Print nothing but errors.")
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``python -m sb3_xdomain.experiments.novel``."""
     args = make_parser().parse_args(argv)
-    run = start_command(args, argv)
+    run = cli.start_command(args, argv)
     out, config = run.out, run.config
     protocol = make_protocol(config, n_trajectories=args.n_trajectories, domains=args.domains)
     check_n_values(args.n_values)
@@ -342,7 +340,7 @@ def main(argv: list[str] | None = None) -> int:
                 "tasks_per_domain": args.tasks_per_domain, "new_tasks": args.new_tasks, "n_values": args.n_values,
                 "n_extra": args.n_extra, "novel_domains": list(args.novel_domains or protocol.domains),
                 "acid_families": list(args.acid), "methods": list(NOVEL_METHODS)}
-    results, todo = run_cached_seeds(run, args, "novel", settings, _seed_path, _load_seed, _run_and_cache,
+    results, todo = cli.run_cached_seeds(run, args, "novel", settings, _seed_path, _load_seed, _run_and_cache,
                                      "novel-domain seeds")
     seeds = run.seeds
     returns = per_domain(results)  # type: ignore[arg-type]
@@ -353,8 +351,7 @@ def main(argv: list[str] | None = None) -> int:
     write_text_atomic(out / "novel.md", summary)
     run.write_record({"command": run.command, "seeds": seeds, "seeds_computed": todo, "settings": settings,
                       "wall_time_s": run.wall_time()})
-    if not args.quiet:
-        print(summary)
+    cli.report(summary, out, run.wall_time(), args.quiet)
     return 0
 
 

@@ -45,6 +45,7 @@ from typing import Any
 
 import numpy as np
 
+from sb3_xdomain.experiments.cli import report
 from sb3_xdomain.experiments.config import (
     add_config_arguments,
     apply_overrides,
@@ -378,9 +379,7 @@ def main(argv: list[str] | None = None) -> int:
         "lifelong_rounds": rounds,
     }
     _write_run_info(out, run_info, wall_time, args.jobs, figures, protocol.name)
-    if not args.quiet:
-        print(summary)
-        print(f"Wrote {out} in {wall_time:.0f} s ({len(jobs)} seed run(s), {len(reused)} reused).")
+    report(summary, out, wall_time, args.quiet, f"{len(jobs)} seed run(s), {len(reused)} reused")
     return 0
 
 
