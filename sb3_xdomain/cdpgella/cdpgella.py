@@ -73,7 +73,11 @@ class CrossDomainPGELLA(LifelongAlgorithm):
         refused (:mod:`sb3_xdomain.cdpgella.environments`).
     :param learning_rate: Step size of the base learner (float or schedule): ARS's α (the default learner) or
         eNAC's η in α_t = θ + η F⁻¹∇J.
-    :param n_trajectories: Trajectories N sampled per round (paper: 100).
+    :param n_trajectories: Trajectories N sampled per round (paper: 100). ARS draws them in pairs (θ ± νδ_k): an
+        odd N makes ⌊N/2⌋ directions and 2⌊N/2⌋ trajectories a round, with a warning (here and in :meth:`adapt`).
+        As with SB3's on-policy algorithms, ``learn`` counts the steps the rounds take and runs whole rounds, so a
+        budget that is not a whole number of rounds (of 2⌊N/2⌋ trajectories with ARS) is rounded up, with a warning
+        that says how many rounds and steps it makes.
     :param horizon: Trajectory length M (default: each task's ``max_episode_steps``; paper: 50).
     :param sigma: Standard deviation σ of the Gaussian exploration (float or schedule).
     :param base_learner: ``"enac"`` (episodic Natural Actor-Critic, the paper's), ``"reinforce"``, ``"trnac"``
@@ -246,12 +250,14 @@ class CrossDomainPGELLA(LifelongAlgorithm):
             if self._stream_state is not None:
                 self._restore_stream_state()
 
-    def _warn_odd_pairs(self) -> None:
-        if self._draws_pairs() and self.n_trajectories % 2:
+    def _warn_odd_pairs(self, n: int | None = None,
+                        counted: str = "a round, and learn() counts the steps it takes") -> None:
+        # stacklevel 3: the frame that called __init__ or adapt, the user's.
+        n = self.n_trajectories if n is None else int(n)
+        if self._draws_pairs() and n % 2:
             warnings.warn(
-                f"ARS draws its trajectories in pairs (θ ± νδ_k): n_trajectories={self.n_trajectories} makes "
-                f"{self.n_trajectories // 2} directions, {self.trajectories_per_round()} trajectories a round, and "
-                "learn() counts the steps it takes. Pass an even n_trajectories to get what you ask for.",
+                f"ARS draws its trajectories in pairs (θ ± νδ_k): n_trajectories={n} makes {n // 2} directions, "
+                f"{2 * (n // 2)} trajectories {counted}. Pass an even n_trajectories to get what you ask for.",
                 stacklevel=3,
             )
 
@@ -464,6 +470,7 @@ class CrossDomainPGELLA(LifelongAlgorithm):
             return self.knowledge.theta(task.name).copy()
         if n == 0 and (self.novel_domain_start != "aligned" or task.group in self.knowledge.groups):
             return self.start_weights(task)
+        self._warn_odd_pairs(n, "in the what-if round")
         # The rollback of learn's rounds (it copies what the round changes, not every task's record and the whole
         # knowledge), taken around the what-if round and always put back.
         saved = self._round_snapshot(task, self._current_progress_remaining)
