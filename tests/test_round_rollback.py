@@ -183,3 +183,19 @@ def test_a_what_if_round_costs_the_same_with_many_tasks_learned():
     assert many_seconds < 1.5 * few_seconds + 5e-4, (few_seconds, many_seconds)
     assert_same_run(state, learned(many))  # and adapt() changed nothing
     assert same(task_info, many._task_info)
+
+
+def test_a_what_if_round_that_raises_leaves_nothing():
+    from sb3_xdomain.knowledge import KnowledgeBase
+
+    model = make_model()
+    model.learn(3 * ROUND)
+    state, task_info = learned(model), copy.deepcopy(model._task_info)
+    held_out = make_suite_stream(tasks_per_domain=3, horizon=HORIZON, suite_seed=7).tasks[2]
+    for task in (held_out, model.task_stream.task(model.tasks[0])):
+        with mock.patch.object(KnowledgeBase, "reencode", side_effect=TransientFailure("once")), \
+                pytest.raises(TransientFailure):
+            model.adapt(task, N)
+        assert_same_run(state, learned(model))
+        assert same(task_info, model._task_info)
+        assert not model._quiet_rounds

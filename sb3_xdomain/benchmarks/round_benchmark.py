@@ -11,13 +11,15 @@ update and the Lasso re-encoding — the public methods :meth:`~sb3_xdomain.Cros
 for each count T, a model meets T tasks of the six domains once (rounds of 2 trajectories), then the CPU time of
 each of ``--rounds`` rounds of ``--n-trajectories`` trajectories on learned tasks (the domains in turn, the same
 sequence for every T) is taken, side by side in one process, and compared by the median over cycles of one round
-of each domain (the domains' costs differ severalfold) and by the mean.
+of each domain (the domains' costs differ severalfold) and by the mean. The same is then printed for the what-if
+round of :meth:`~sb3_xdomain.CrossDomainPGELLA.adapt` on the same tasks (its rollback is the rounds' own).
 """
 
 from __future__ import annotations
 
 import argparse
 import time
+import warnings
 from collections import defaultdict
 
 import numpy as np
@@ -68,15 +70,18 @@ def run(
 
 def run_task_scaling(
     task_counts: list[int], rounds: int = 60, seed: int = 0, n_trajectories: int = 100
-) -> dict[int, list[float]]:
+) -> dict[str, dict[int, list[float]]]:
     """
-    The CPU seconds of each of ``rounds`` rounds of ``learn`` once the model has learned T tasks, for each T.
+    The CPU seconds of each of ``rounds`` rounds of ``learn``, and of as many what-if rounds of ``adapt`` on the same
+    tasks, once the model has learned T tasks, for each T. The models are built first and their rounds then taken in
+    turn (one of each T, then the next), so that a machine busy with other work slows every T alike.
 
     :param task_counts: The numbers of tasks T (spread over the six domains, rounded up to a multiple of six).
     :param rounds: Rounds timed per T (on tasks already learned, the same sequence of tasks for every T).
     :param seed: Seed of the suite and the model.
     :param n_trajectories: Trajectories of a timed round.
-    :return: T → the CPU seconds of each timed round.
+    :return: ``"learn"`` and ``"adapt"`` → T → the CPU seconds of each timed round (a first, untimed round of each
+        warms the caches).
     """
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.logger import configure
@@ -85,41 +90,56 @@ def run_task_scaling(
     from sb3_xdomain.envs import DOMAINS
 
     class RoundClock(BaseCallback):
-        # CPU time at the start of each round: the differences are whole rounds, logging included.
+        # CPU time from the round's start to the end of learn: the whole round, R0 and the logging included.
         def __init__(self) -> None:
             super().__init__()
-            self.starts: list[float] = []
+            self.seconds: list[float] = []
 
         def _on_rollout_start(self) -> None:
-            self.starts.append(time.process_time())
+            self._start = time.process_time()
+
+        def _on_training_end(self) -> None:
+            self.seconds.append(time.process_time() - self._start)
 
         def _on_step(self) -> bool:
             return True
 
-    timings: dict[int, list[float]] = {}
+    models, sequences = {}, {}
     for count in task_counts:
         per_domain = -(-count // len(DOMAINS))
         # Every task once, then the same timed sequence for every T: the domains in turn (their costs differ).
         timed = [f"{DOMAINS[i % len(DOMAINS)]}-{(i // len(DOMAINS)) % per_domain}" for i in range(rounds + 1)]
-        order = [*range(per_domain * len(DOMAINS)), *timed]
-        stream = make_suite_stream(suite_seed=seed, tasks_per_domain=per_domain, order=order)
+        stream = make_suite_stream(suite_seed=seed, tasks_per_domain=per_domain,
+                                   order=[*range(per_domain * len(DOMAINS)), *timed])
         model = CrossDomainPGELLA("LinearGaussianPolicy", stream, n_trajectories=2, seed=seed)
         model.set_logger(configure(None, []))
-        horizon = model.sampler(stream.tasks[0]).horizon
-        model.learn(len(stream.tasks) * 2 * horizon)  # every task met once
+        model.learn(len(stream.tasks) * 2 * model.sampler(stream.tasks[0]).horizon)  # every task met once
         model.n_trajectories = n_trajectories
-        clock = RoundClock()
-        model.learn((rounds + 1) * n_trajectories * horizon, callback=clock, reset_num_timesteps=False)
-        ends = [*clock.starts[1:], time.process_time()]
-        timings[len(stream.tasks)] = [end - start for start, end in zip(clock.starts, ends, strict=True)][1:]
+        models[len(stream.tasks)], sequences[len(stream.tasks)] = model, timed
+    clocks = {count: RoundClock() for count in models}
+    timings: dict[str, dict[int, list[float]]] = {"learn": {count: [] for count in models},
+                                                  "adapt": {count: [] for count in models}}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # learn(1): one round, not a whole number of them
+        for index in range(rounds + 1):
+            for count, model in models.items():
+                model.learn(1, callback=clocks[count], reset_num_timesteps=False)
+                task = model.task_stream.task(sequences[count][index])
+                start = time.process_time()
+                model.adapt(task, n_trajectories, rng=seed)
+                timings["adapt"][count].append(time.process_time() - start)
+    for count, clock in clocks.items():
+        timings["learn"][count] = clock.seconds[1:]
+        timings["adapt"][count] = timings["adapt"][count][1:]
     return timings
 
 
-def _print_task_scaling(timings: dict[int, list[float]], n_trajectories: int, n_domains: int = 6) -> None:
+def _print_task_scaling(timings: dict[int, list[float]], n_trajectories: int, what: str = "round of learn",
+                        n_domains: int = 6) -> None:
     # The rounds visit the domains in turn, whose costs differ severalfold: the median of single rounds would fall
     # between two domains' costs. A cycle (one round of each domain) is the unit compared: its median and the mean.
     first: tuple[float, float] | None = None
-    print(f"CPU per round of learn ({n_trajectories} trajectories) by the number of tasks learned "
+    print(f"CPU per {what} ({n_trajectories} trajectories) by the number of tasks learned "
           f"(median over cycles of one round of each of the {n_domains} domains, and the mean):")
     print(f"{'tasks':>8}{'median ms':>12}{'mean ms':>10}{'x first (median)':>18}{'x first (mean)':>16}")
     for count, values in timings.items():
@@ -141,8 +161,9 @@ def main(argv: list[str] | None = None) -> None:
                         help="Time whole rounds of learn after this many tasks each (e.g. 100 5000) instead.")
     args = parser.parse_args(argv)
     if args.tasks:
-        _print_task_scaling(run_task_scaling(args.tasks, args.rounds, args.seed, args.n_trajectories),
-                            args.n_trajectories)
+        scaling = run_task_scaling(args.tasks, args.rounds, args.seed, args.n_trajectories)
+        _print_task_scaling(scaling["learn"], args.n_trajectories)
+        _print_task_scaling(scaling["adapt"], args.n_trajectories, "what-if round of adapt()")
         return
     timings = run(args.rounds, args.seed, args.n_trajectories, args.sharing, args.base_learner)
     update_parts = ("update L and Psi", "Lasso re-encoding")

@@ -435,8 +435,9 @@ class CrossDomainPGELLA(LifelongAlgorithm):
     def _all_or_nothing(self) -> Iterator[None]:
         # Each knowledge-base call is atomic; a step over several groups or tasks is made so too: if one of them
         # raises, the knowledge is put back as it was before the first (the pending lists are kept for a retry).
-        # Within a round of learn, the round's own snapshot puts back all of it already (one snapshot a round).
-        if getattr(self, "_deferred_saves", None) is not None:
+        # Within a round of learn or adapt's what-if round (quiet), the round's own snapshot puts back all of it
+        # already: one snapshot a round (each copies the knowledge's containers, whose size grows with the tasks).
+        if getattr(self, "_deferred_saves", None) is not None or self._quiet_rounds:
             yield
             return
         snapshot = self.knowledge.snapshot()
