@@ -51,7 +51,6 @@ An episode of the Gymnasium view is one episode of one task, and episodes cycle 
 from __future__ import annotations
 
 import argparse
-import ast
 import copy
 import difflib
 import importlib
@@ -93,6 +92,7 @@ from sb3_xdomain.zoo_algorithms import (
     ZooCrossDomainPGELLA,
     best_hyperparameters,
     check_hyperparams,
+    literal_data,
     register_algorithms,
 )
 
@@ -103,10 +103,6 @@ PROG = "sb3_xdomain.zoo"
 HYPERPARAMS_PACKAGE = "sb3_xdomain.hyperparams"
 #: The file ``-optimize`` writes into the run's log folder: the best trial as a hyperparameter file.
 BEST_HYPERPARAMS_FILE = "best_hyperparams.yml"
-
-
-#: What rl-zoo3 passes to eval() when it is a string.
-EVALUATED_KEYS = ("policy_kwargs", "monitor_kwargs")
 
 
 class UnsafeLogFolderError(Exception):
@@ -128,15 +124,7 @@ class ZooExperimentManager(ExperimentManager):
     ) -> tuple[dict[str, Any], Callable | None, list[BaseCallback], Callable | None]:
         if self.algo in self._ours:
             source = f"{self.config}{' or --hyperparams' if self.custom_hyperparams else ''} for {self.env_name.gym_id}"
-            check_hyperparams(self.algo, hyperparams, source)
-            # rl-zoo3 eval()s these when they are strings: give it the data they stand for, or refuse them.
-            for key in EVALUATED_KEYS:
-                if isinstance(hyperparams.get(key), str):
-                    try:
-                        hyperparams[key] = literal_data(hyperparams[key])
-                    except ValueError as error:
-                        raise ZooConfigError(f"{key} in {source}: {error}. rl-zoo3 would run it as Python code; "
-                                             "write it as YAML data (a mapping) instead.") from error
+            check_hyperparams(self.algo, hyperparams, source)  # also turns the strings rl-zoo3 eval()s into data
         result = super()._preprocess_hyperparams(hyperparams)
         # rl-zoo3 2.9 binds eval_env_kwargs to the command line's env_kwargs before it reads the yaml's (the
         # `env_kwargs` key of rl-baselines3-zoo#504), so the evaluation env would be another task stream.
@@ -258,24 +246,6 @@ def _construct_ordered_dict(loader: LogFolderLoader, node: yaml.Node) -> Ordered
 _PYTHON_TAG = "tag:yaml.org,2002:python/"
 LogFolderLoader.add_constructor(f"{_PYTHON_TAG}object/apply:collections.OrderedDict", _construct_ordered_dict)
 LogFolderLoader.add_constructor(f"{_PYTHON_TAG}tuple", lambda loader, node: tuple(loader.construct_sequence(node)))
-
-
-def literal_data(text: str) -> Any:
-    """
-    What a string that rl-zoo3 would ``eval`` means as data only: a Python literal or ``dict(key=literal, ...)``.
-
-    :raises ValueError: For anything else (a name, a call, an attribute: code that ``eval`` would run).
-    """
-    try:
-        tree = ast.parse(text, mode="eval").body
-        call = isinstance(tree, ast.Call) and isinstance(tree.func, ast.Name) and tree.func.id == "dict"
-        if call and (tree.args or any(keyword.arg is None for keyword in tree.keywords)):
-            raise ValueError("dict() takes only key=literal arguments here")
-        if call:
-            return {keyword.arg: ast.literal_eval(keyword.value) for keyword in tree.keywords}
-        return ast.literal_eval(tree)
-    except (SyntaxError, ValueError, TypeError, MemoryError, RecursionError) as error:
-        raise ValueError(f"{text!r} is not a literal or dict(key=literal, ...): {error}") from error
 
 
 def check_log_folder(stats_path: str, algo: str) -> None:

@@ -5,6 +5,7 @@ checks of their hyperparameter entries; :mod:`sb3_xdomain.zoo` hands them to rl-
 
 from __future__ import annotations
 
+import ast
 import difflib
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any, ClassVar
@@ -25,6 +26,9 @@ from sb3_xdomain.cdpgella.hyperparameters import (
 from sb3_xdomain.cdpgella.search_space import space, suggest
 from sb3_xdomain.common.signatures import constructor_arguments
 from sb3_xdomain.learners import BASE_LEARNERS
+
+#: What rl-zoo3 passes to eval() when it is a string (policy_kwargs: ``dict(use_bias=True)``, as its yml files write).
+EVALUATED_KEYS = ("policy_kwargs", "monitor_kwargs")
 
 
 class ZooConfigError(ValueError):
@@ -225,6 +229,24 @@ def _public_name(algorithm: type) -> str:
     return next(klass.__name__ for klass in algorithm.__mro__ if klass.__module__ != __name__)
 
 
+def literal_data(text: str) -> Any:
+    """
+    What a string that rl-zoo3 would ``eval`` means as data only: a Python literal or ``dict(key=literal, ...)``.
+
+    :raises ValueError: For anything else (a name, a call, an attribute: code that ``eval`` would run).
+    """
+    try:
+        tree = ast.parse(text, mode="eval").body
+        call = isinstance(tree, ast.Call) and isinstance(tree.func, ast.Name) and tree.func.id == "dict"
+        if call and (tree.args or any(keyword.arg is None for keyword in tree.keywords)):
+            raise ValueError("dict() takes only key=literal arguments here")
+        if call:
+            return {keyword.arg: ast.literal_eval(keyword.value) for keyword in tree.keywords}
+        return ast.literal_eval(tree)
+    except (SyntaxError, ValueError, TypeError, MemoryError, RecursionError) as error:
+        raise ValueError(f"{text!r} is not a literal or dict(key=literal, ...): {error}") from error
+
+
 def check_hyperparams(algo: str, hyperparams: dict[str, Any], source: str = "the hyperparameters") -> None:
     """
     Check a hyperparameter entry of one of this package's algorithms before rl-zoo3 uses it.
@@ -233,8 +255,20 @@ def check_hyperparams(algo: str, hyperparams: dict[str, Any], source: str = "the
     :param hyperparams: The entry (yaml values merged with ``--hyperparams``).
     :param source: Where it comes from, for the message.
     :raises ZooConfigError: For a key that is not a constructor argument nor one rl-zoo3 reads, a key rl-zoo3
-        sets itself, a key without effect on these algorithms, or ``n_envs`` other than 1.
+        sets itself, a key without effect on these algorithms, ``n_envs`` other than 1, or a string of
+        :data:`EVALUATED_KEYS` that is not literal data (rl-zoo3 would ``eval`` it); a literal one is replaced, in
+        ``hyperparams``, by the data it stands for, so that rl-zoo3 has nothing left to ``eval``.
     """
+    for key in EVALUATED_KEYS:
+        if isinstance(hyperparams.get(key), str):
+            try:
+                value = literal_data(hyperparams[key])
+            except ValueError as error:
+                raise ZooConfigError(f"{key} in {source}: {error}. rl-zoo3 would run it as Python code; write it as "
+                                     "YAML data (a mapping) instead.") from error
+            if not isinstance(value, dict):
+                raise ZooConfigError(f"{key} in {source} must be a mapping, not {value!r}.")
+            hyperparams[key] = value
     algorithm = ZOO_ALGOS[algo]
     arguments = [name for name in constructor_arguments(algorithm) if name not in ZOO_SUPPLIED]
     valid = [*arguments, *ZOO_KEYS]

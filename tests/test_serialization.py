@@ -540,11 +540,14 @@ def test_stale_cleanup_spares_live_writers_and_other_files(tmp_path):
             (tmp_path / name).write_bytes(b"partial")
         hours_ago = time.time() - 2 * serialization.STALE_AFTER_S
         os.utime(tmp_path / names["live but old"], (hours_ago, hours_ago))
+        # This process's concurrent save: one of its own pid that it is not writing is a killed process's (pid reuse)
+        serialization._WRITING.add(names["own"])
         removed = remove_stale_temporaries(destination)
         assert sorted(p.name for p in removed) == sorted([names["dead"], names["live but old"]])
         kept = {"own", "live", "other host", "other destination", "unrelated"}
         assert sorted(p.name for p in tmp_path.iterdir()) == sorted(names[k] for k in kept)
     finally:
+        serialization._WRITING.discard(names["own"])
         live.kill()
         live.wait()
 

@@ -59,6 +59,7 @@ _RECORD_OVERHEAD = 256  # bytes a torch.save record may take beyond its data and
 STALE_AFTER_S = 3600.0  # age (s) after which a temporary is abandoned even if its writer lives (big saves are slow)
 # A writer's pid says whether it lives only in its own host and pid namespace (the folder may be shared): tag both.
 _PID_NAMESPACE = os.stat("/proc/self/ns/pid").st_ino if os.path.exists("/proc/self/ns/pid") else 0
+_WRITING: set[str] = set()  # the temporaries this process's saves are writing now (any thread)
 _HOST_TAG = f"{zlib.crc32(f'{platform.node()}|{_PID_NAMESPACE}'.encode()):08x}"
 Classes = Mapping[str, type] | None
 PathOrFile = str | os.PathLike | IO[bytes]
@@ -464,7 +465,11 @@ def remove_stale_temporaries(destination: str | os.PathLike, stale_after: float 
             if (match := pattern.fullmatch(entry.name)) is None:
                 continue
             with contextlib.suppress(OSError):  # gone already (another save removed it), a folder, or not ours
-                dead = os.name != "nt" and match[1] == _HOST_TAG and not _pid_alive(int(match[2]))
+                pid = int(match[2])
+                # A restarted process (a container's, say) may get the killed one's pid: a temporary of our own pid
+                # that this process is not writing is as dead as one whose writer is gone.
+                gone = entry.name not in _WRITING if pid == os.getpid() else not _pid_alive(pid)
+                dead = os.name != "nt" and match[1] == _HOST_TAG and gone
                 if dead or now - entry.stat(follow_symlinks=False).st_mtime > stale_after:
                     os.remove(entry.path)
                     removed.append(pathlib.Path(entry.path))
@@ -522,6 +527,7 @@ def write_model_zip(path_or_file: PathOrFile, data: dict[str, Any] | None, param
     remove_stale_temporaries(destination, every_destination=True)
     prefix = f".{destination.name}.{_HOST_TAG}-{os.getpid()}."
     handle, temporary = tempfile.mkstemp(prefix=prefix, suffix=".tmp", dir=destination.parent)
+    _WRITING.add(os.path.basename(temporary))
     try:
         with os.fdopen(handle, "wb") as stream:
             _write_archive(stream, text, params, pytorch_variables)
@@ -533,4 +539,6 @@ def write_model_zip(path_or_file: PathOrFile, data: dict[str, Any] | None, param
         with contextlib.suppress(FileNotFoundError):
             os.remove(temporary)
         raise
+    finally:
+        _WRITING.discard(os.path.basename(temporary))
     return destination
