@@ -13,6 +13,7 @@ from __future__ import annotations
 import inspect
 import math
 import numbers
+import os
 from typing import Any
 
 import numpy as np
@@ -205,9 +206,14 @@ def check_sizes(model: Any) -> None:
     horizon = model.horizon if model.horizon is not None else horizon
     round_bytes = 8.0 * model.n_trajectories * horizon * width
     what = "one round's trajectories (n_trajectories x horizon steps of float64 states, actions and rewards)"
-    check_memory("n_trajectories", model.n_trajectories, round_bytes, what)
-    if model.horizon is not None:
+    if model.horizon is not None:  # named first: a horizon of 10**12 is the setting to blame, not N = 100
         check_memory("horizon", model.horizon, round_bytes, what)
+    check_memory("n_trajectories", model.n_trajectories, round_bytes, what)
+    novel = {**DEFAULT_NOVEL_DOMAIN_KWARGS, **(model.novel_domain_kwargs or {})}
+    sizes = [novel["n_trajectories"], novel["horizon"]]
+    if all(isinstance(n, numbers.Integral) and not isinstance(n, bool) for n in sizes):  # types: checked below
+        check_memory("novel_domain_kwargs", model.novel_domain_kwargs, 8.0 * sizes[0] * sizes[1] * width,
+                     "the random-policy trajectories of an alignment (n_trajectories x horizon steps)")
     k = model.knowledge_base_kwargs.get("n_components", 2)
     if model.knowledge_sharing != "none" and isinstance(k, numbers.Integral) and not isinstance(k, bool):
         latent = model.knowledge_base_kwargs.get("latent_dim", 4) if model.knowledge_sharing == "cross_domain" else gain
@@ -284,8 +290,15 @@ def check_seed_and_verbose(seed: Any, verbose: Any) -> tuple[int | None, int]:
 
 
 def check_sb3_arguments(model: Any) -> None:
-    """``seed``, ``verbose`` (:func:`check_seed_and_verbose`) and ``policy_kwargs['use_bias']`` (a bool)."""
+    """``seed``, ``verbose`` (:func:`check_seed_and_verbose`), ``policy_kwargs`` (a dict; its ``use_bias`` a bool),
+    ``tensorboard_log`` (a folder or None) and ``stats_window_size`` (an integer >= 1, its buffers bounded)."""
     model.seed, model.verbose = check_seed_and_verbose(model.seed, model.verbose)
+    if not isinstance(model.policy_kwargs, dict):
+        raise ValueError(f"policy_kwargs must be a dict (e.g. dict(use_bias=True)), not {model.policy_kwargs!r}.")
+    if model.tensorboard_log is not None and not isinstance(model.tensorboard_log, str | os.PathLike):
+        raise ValueError(f"tensorboard_log must be a folder (str) or None, not {model.tensorboard_log!r}.")
+    window = check_integer("stats_window_size", model._stats_window_size, 1)
+    check_memory("stats_window_size", window, 200.0 * window, "the episode buffers (about 200 bytes an episode)")
     use_bias = model.policy_kwargs.get("use_bias", False)
     if not isinstance(use_bias, bool | np.bool_):
         raise ValueError(f"policy_kwargs['use_bias'] must be True or False, not {use_bias!r}.")
