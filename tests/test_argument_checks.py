@@ -4,6 +4,7 @@ ValueError that names the argument, its value and the accepted range (or the mem
 from __future__ import annotations
 
 import json
+import re
 from typing import Any
 
 import pytest
@@ -54,3 +55,19 @@ def test_an_argument_edited_into_a_file_is_checked_at_load(tmp_path, key, value,
     with pytest.raises(ValueError, match=message):
         CrossDomainPGELLA.load(rewrite(tmp_path / "model.zip", tmp_path / "crafted.zip", edit), env=stream())
     CrossDomainPGELLA.load(tmp_path / "model.zip", env=stream())  # the file as saved loads
+
+
+@pytest.mark.parametrize("name, value", [("knowledge_base_kwargs", "x"), ("base_learner_kwargs", [1]),
+                                         ("initial_weights", "x"), ("novel_domain_kwargs", 3)])
+def test_a_dict_argument_of_another_type_is_named(name: str, value: Any):
+    # dict(value or {}) used to raise a bare "dictionary update sequence element" error naming neither.
+    env = stream()
+    with pytest.raises(TypeError, match=rf"{name} must be a dict \(or None\), not {re.escape(repr(value))}"):
+        CrossDomainPGELLA("LinearGaussianPolicy", env, n_trajectories=N, seed=0, **{name: value})
+    assert env.round == 0
+
+
+@pytest.mark.parametrize("ridge", [{"hessian_ridge": float("nan")}, {"hessian_ridge_floor": float("inf")}])
+def test_a_non_finite_hessian_ridge_is_refused(ridge: dict[str, float]):
+    with pytest.raises(ValueError, match="hessian_ridge and hessian_ridge_floor must be finite"):
+        CrossDomainPGELLA("LinearGaussianPolicy", stream(), n_trajectories=N, seed=0, base_learner_kwargs=ridge)

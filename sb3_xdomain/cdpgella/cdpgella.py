@@ -24,6 +24,7 @@ from sb3_xdomain.cdpgella.hyperparameters import (
     check_seed_and_verbose,
     check_settings,
     refuse_flat_settings,
+    settings_dict,
 )
 from sb3_xdomain.cdpgella.lifelong import LifelongAlgorithm
 from sb3_xdomain.cdpgella.novel_domains import NovelDomainStart, align_novel_task
@@ -190,14 +191,15 @@ class CrossDomainPGELLA(LifelongAlgorithm):
         self.horizon = horizon
         self.sigma = sigma
         self.base_learner_name = base_learner
-        self.base_learner_kwargs = dict(base_learner_kwargs or {})
-        self.knowledge_base_kwargs = dict(knowledge_base_kwargs or {})
+        self.base_learner_kwargs = settings_dict("base_learner_kwargs", base_learner_kwargs)
+        self.knowledge_base_kwargs = settings_dict("knowledge_base_kwargs", knowledge_base_kwargs)
         refuse_flat_settings(flat_settings, base_learner)
         self.rollout_from = rollout_from
         self.new_task_start = new_task_start
-        self.novel_domain_start, self.novel_domain_kwargs = novel_domain_start, dict(novel_domain_kwargs or {})
+        self.novel_domain_start = novel_domain_start
+        self.novel_domain_kwargs = settings_dict("novel_domain_kwargs", novel_domain_kwargs)
         self.start_check = start_check
-        self.initial_weights = dict(initial_weights or {})  # as float64 matrices, once checked (check_settings)
+        self.initial_weights = settings_dict("initial_weights", initial_weights)  # float64 once checked
         self.update_every = update_every
         self.reencode_every = reencode_every
         self.knowledge_sharing = knowledge_sharing or self.default_knowledge_sharing

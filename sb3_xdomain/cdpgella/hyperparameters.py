@@ -14,6 +14,7 @@ import inspect
 import math
 import numbers
 import os
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -302,6 +303,16 @@ def check_sb3_arguments(model: Any) -> None:
     use_bias = model.policy_kwargs.get("use_bias", False)
     if not isinstance(use_bias, bool | np.bool_):
         raise ValueError(f"policy_kwargs['use_bias'] must be True or False, not {use_bias!r}.")
+
+
+def settings_dict(name: str, value: Any) -> dict[str, Any]:
+    """A dict argument of the constructor (``base_learner_kwargs``, …) as a new dict: ``None`` is empty, a mapping
+    is copied, anything else is a ``TypeError`` naming the argument (before, ``dict("x")`` raised a bare one)."""
+    if value is None:
+        return {}
+    if not isinstance(value, Mapping):
+        raise TypeError(f"{name} must be a dict (or None), not {value!r} of type {type(value).__name__}.")
+    return dict(value)
 
 
 def check_settings(model: Any) -> None:

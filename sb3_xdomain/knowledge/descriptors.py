@@ -234,8 +234,9 @@ def task_descriptor(kb: KnowledgeState, task: str, group: str, descriptor: Any) 
         return None if descriptor is None else checked_descriptor(descriptor, task, None)
     if descriptor is None:
         return kb.descriptors_.get(task)
-    sizes = {v.size for t, v in kb.descriptors_.items() if kb.task_groups_[t] == group and t != task}
-    return checked_descriptor(descriptor, task, next(iter(sizes)) if sizes else None)
+    # Every described task of a group has the same size (checked as each came), so the first other one tells it.
+    size = next((v.size for t, v in kb.descriptors_.items() if kb.task_groups_[t] == group and t != task), None)
+    return checked_descriptor(descriptor, task, size)
 
 
 def zero_shot_theta(kb: KnowledgeState, group: str, descriptor: np.ndarray,

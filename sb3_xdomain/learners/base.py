@@ -141,9 +141,12 @@ class BaseLearner(ABC):
             raise ValueError(f"learning_rate must be a finite number >= 0, got {self.learning_rate}")
         if not 0.0 <= self.gamma <= 1.0:
             raise ValueError(f"gamma must lie in [0, 1], got {self.gamma}")
-        if self.hessian_ridge < 0 or self.hessian_ridge_floor < 0 or self.hessian_ridge + self.hessian_ridge_floor <= 0:
+        ridges = (self.hessian_ridge, self.hessian_ridge_floor)
+        # Written so that NaN fails too (every comparison with NaN is false).
+        if not (all(np.isfinite(r) and r >= 0 for r in ridges) and sum(ridges) > 0):
             raise ValueError(
-                "hessian_ridge and hessian_ridge_floor must be >= 0 and not both 0 (Γ must be positive definite), "
+                "hessian_ridge and hessian_ridge_floor must be finite, >= 0 and not both 0 (Γ must be positive "
+                "definite), "
                 f"got {self.hessian_ridge}, {self.hessian_ridge_floor}"
             )
 
