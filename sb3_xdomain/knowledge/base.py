@@ -31,6 +31,7 @@ from sb3_xdomain.knowledge.descriptors import (
 )
 from sb3_xdomain.knowledge.encoding import fit_projection, lasso_code, revive_columns
 from sb3_xdomain.knowledge.guards import divergence, objective_before_update
+from sb3_xdomain.knowledge.parameters import PARAM_NAMES, EstimatorParams
 from sb3_xdomain.knowledge.statistics import (
     GroupStatistics,
     explicit_objective,
@@ -45,17 +46,12 @@ MU_DEFAULT = math.exp(-5)  # the paper's μ1 = μ2 = μ3 = e⁻⁵ (§7)
 #: How much one update of L and Ψ_g may raise ê before it counts as diverged (only a user's step size can raise it).
 DIVERGENCE_FACTOR = 1e3
 
-PARAM_NAMES = (
-    "n_components", "latent_dim", "mu1", "mu2", "mu3", "update_rule", "learning_rate_L", "learning_rate_psi",
-    "n_gradient_steps", "damping", "psi_init", "fixed_projection", "lasso_max_iter", "lasso_tol", "auto_revive",
-    "code_prior", "descriptor_mode", "descriptor_weight", "seed",
-)
 # The learned attributes: what a failed first call deletes again.
 _LEARNED = ("L_", "rng_", "latent_dim_", "psi_", "param_dims_", "statistics_", "task_groups_", "alphas_", "hessians_",
             "codes_", "nnz_counts_", "code_sum_", "descriptors_")
 
 
-class KnowledgeBase:
+class KnowledgeBase(EstimatorParams):
     """Shared repository ``L``, group projections ``Ψ_g`` and sparse task codes (paper §5, eq. 5-7).
 
     Estimator-like (scikit-learn habits): ``__init__`` only stores the parameters; learned state ends in ``_``
@@ -146,43 +142,6 @@ class KnowledgeBase:
         self.descriptor_mode = descriptor_mode
         self.descriptor_weight = descriptor_weight
         self.seed = seed
-
-    def get_params(self) -> dict[str, Any]:
-        """The constructor parameters (scikit-learn style).
-
-        :return: a dict of parameter name to value
-        """
-        return {name: getattr(self, name) for name in PARAM_NAMES}
-
-    def set_params(self, **params: Any) -> KnowledgeBase:
-        """Set constructor parameters (scikit-learn style). The structural ones (``n_components``,
-        ``latent_dim``, ``fixed_projection``) cannot change once the first group was added.
-
-        :param params: parameter name to value
-        :return: self
-        """
-        unknown = set(params) - set(PARAM_NAMES)
-        if unknown:
-            raise ValueError(f"unknown parameter(s) {sorted(unknown)}; valid: {list(PARAM_NAMES)}")
-        if self.is_initialised:
-            for name in ("n_components", "latent_dim", "fixed_projection"):
-                if name in params and params[name] != getattr(self, name):
-                    raise ValueError(f"{name} cannot change after the first group was added")
-        old = self.get_params()
-        for name, value in params.items():
-            setattr(self, name, value)
-        try:
-            check_params(self)
-        except ValueError:
-            for name, value in old.items():
-                setattr(self, name, value)
-            raise
-        return self
-
-    def __repr__(self) -> str:
-        defaults = KnowledgeBase().get_params()
-        changed = ", ".join(f"{k}={v!r}" for k, v in self.get_params().items() if v != defaults[k])
-        return f"KnowledgeBase({changed})"
 
     @property
     def is_initialised(self) -> bool:
