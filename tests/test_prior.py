@@ -172,3 +172,14 @@ def test_new_task_start_is_checked_and_zero_keeps_the_papers_start():
     model.learn(6 * 30 * 50)
     held_out = MultiDomainTaskStream(heldout_specs(0, 2, 1, ("HC",), None), seed=0)
     assert not np.any(model.start_weights(held_out.tasks[0]))
+
+
+def test_heldout_says_which_domain_a_capped_lifelong_phase_never_met(tmp_path):
+    # Three rounds cannot meet both domains' tasks; the domain means of the unmet one do not exist. The command used
+    # to fail deep in the sampler with "'NoneType' object is not subscriptable".
+    from sb3_xdomain.experiments import heldout
+
+    with pytest.raises(RuntimeError, match=r"ended before .* met a task of \['SM'\]; raise --rounds-cap"):
+        heldout.main(["--seeds", "1", "--suite-sizes", "3", "--heldout-per-domain", "1", "--n-values", "0",
+                      "--curve-iterations", "1", "--rounds-cap", "3", "--n-trajectories", "4", "--domains", "SM", "CP",
+                      "--no-plots", "--quiet", "--out", str(tmp_path)])

@@ -147,6 +147,10 @@ def _lifelong_models(seed: int, hyperparams: dict[str, dict[str, Any]], protocol
         stream = _suite(seed, protocol, tasks_per_domain)
         models[method] = make_model(algorithm, stream, config, protocol, seed)
         learn_until_all_seen(models[method], protocol)
+        unseen = sorted(set(protocol.domains) - set(models[method].knowledge.groups))
+        if unseen:  # the domain means (and every prior) of those domains would not exist
+            raise RuntimeError(f"seed {seed}: the lifelong phase ({protocol.max_rounds} rounds at most) ended before "
+                             f"{method} met a task of {unseen}; raise --rounds-cap or leave it out.")
     return models
 
 
