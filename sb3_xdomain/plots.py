@@ -6,7 +6,7 @@ Training curves of a zoo log folder as PNG files, without a display: ``python -m
 
 Every run folder under ``--folder`` that holds a Monitor file (``*.monitor.csv``: the zoo writes
 ``logs/<algo>/<env>_<n>/0.monitor.csv``, one row per trajectory with its ``task`` and ``group``, see
-:class:`~sb3_xdomain.cdpgella.callbacks.MonitorRecordCallback`) gives two figures in ``--out``:
+:class:`~sb3_xdomain.zoo.callbacks.MonitorRecordCallback`) gives two figures in ``--out``:
 
 - ``<algo>-<run>-tasks.png``: one panel per domain, one curve per task: the task's return (a moving average over
   ``--window`` of its trajectories) against the environment steps spent on that task;

@@ -86,7 +86,7 @@ def test_extras_install_what_each_use_needs():
     assert {"zoo", "plots", "notebooks", "docs", "test"} <= set(extras)
     names = {key: {re.split(r"[\[<>=!~ ;]", requirement)[0] for requirement in value} for key, value in extras.items()}
     core = {re.split(r"[\[<>=!~ ;]", requirement)[0] for requirement in project["dependencies"]}
-    assert "rl-zoo3" in core  # sb3_xdomain/zoo.py imports it at module level
+    assert "rl-zoo3" in core  # sb3_xdomain/zoo/ imports it at module level
     assert {"seaborn", "pandas"} <= names["plots"] and "mkdocs" in names["docs"]
     # The development install (the README's and CI's `.[test]`) brings the docs build and every extra the tests use.
     assert "sb3-xdomain[zoo,plots,docs]" in extras["test"]

@@ -19,12 +19,14 @@ from sb3_xdomain import PG, PGELLA, CrossDomainPGELLA
 from sb3_xdomain.cdpgella.callbacks import format_task_returns
 from sb3_xdomain.cdpgella.hyperparameters import split_hyperparameters
 from sb3_xdomain.common.suites import DOMAIN_SUITE_IDS, PAPER_SUITE_ID
-from sb3_xdomain.zoo import BEST_HYPERPARAMS_FILE, default_config, main
-from sb3_xdomain.zoo_algorithms import (
+from sb3_xdomain.zoo import (
+    BEST_HYPERPARAMS_FILE,
     ZOO_ALGOS,
     ZooConfigError,
     best_hyperparameters,
     check_hyperparams,
+    default_config,
+    main,
     register_algorithms,
 )
 

@@ -10,7 +10,7 @@ import pytest
 
 from sb3_xdomain import CrossDomainPGELLA, make_suite_stream
 from sb3_xdomain.common import serialization
-from sb3_xdomain.zoo_algorithms import ZooConfigError, check_hyperparams
+from sb3_xdomain.zoo import ZooConfigError, check_hyperparams
 
 CODE = "__import__('os').system('touch ran') or dict(use_bias=True)"
 

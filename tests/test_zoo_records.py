@@ -21,10 +21,10 @@ from stable_baselines3.common.logger import KVWriter, Logger
 from stable_baselines3.common.monitor import Monitor, load_results
 
 from sb3_xdomain import CrossDomainPGELLA, MultiDomainTaskStream, make_suite_stream
-from sb3_xdomain.cdpgella.callbacks import MonitorRecordCallback, normalized_return, zero_policy_return
+from sb3_xdomain.cdpgella.callbacks import normalized_return, zero_policy_return
 from sb3_xdomain.common.suites import DOMAIN_SUITE_IDS, PAPER_SUITE_ID
 from sb3_xdomain.envs import make_paper_suite
-from sb3_xdomain.zoo import LogFolderLoader, UnsafeLogFolderError, check_log_folder, main
+from sb3_xdomain.zoo import LogFolderLoader, MonitorRecordCallback, UnsafeLogFolderError, check_log_folder, main
 
 ENV_NAME = "xdomain-PaperSuite-v0"  # rl-zoo3's folder name for PAPER_SUITE_ID
 N_TRAJECTORIES, N_ROUNDS, HORIZON = 4, 6, 50

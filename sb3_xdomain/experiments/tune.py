@@ -55,7 +55,6 @@ from typing import Any
 import numpy as np
 import yaml
 
-from sb3_xdomain.cdpgella.search_space import KNOWLEDGE_DIMENSIONS, learner_dimensions, suggest
 from sb3_xdomain.experiments.config import (
     default_hyperparams_path,
     hyperparams_of,
@@ -66,6 +65,7 @@ from sb3_xdomain.experiments.config import (
 from sb3_xdomain.experiments.protocol import run_lifelong_seed
 from sb3_xdomain.experiments.results import domain_curves, relative_gain, write_text_atomic
 from sb3_xdomain.experiments.runner import add_runner_arguments, run_jobs
+from sb3_xdomain.zoo.search_space import KNOWLEDGE_DIMENSIONS, learner_dimensions, suggest
 
 DEFAULT_SUITE_SEEDS = (1000, 1001, 1002)
 MU_PAPER = math.exp(-5)
@@ -84,7 +84,7 @@ def suggest_stage(
     trial: Any, stage: str, fixed: dict[str, Any] | None = None, base_learner: str = "ars"
 ) -> dict[str, dict[str, Any]]:
     """
-    The search space of a stage, from the package's one space (:mod:`sb3_xdomain.cdpgella.search_space`):
+    The search space of a stage, from the package's one space (:mod:`sb3_xdomain.zoo.search_space`):
     ``{section: {key: value}}`` to merge into the base configuration. ``base``: the base learner's step, own
     settings and σ (the ``common`` section); ``cross`` and ``pgella``: the knowledge base of each method.
 
