@@ -204,7 +204,7 @@ class CrossDomainPGELLA(LifelongAlgorithm):
         self.reencode_every = reencode_every
         self.knowledge_sharing = knowledge_sharing or self.default_knowledge_sharing
         self.task_stream = stream  # before the checks: the memory bounds and initial_weights' shapes read it
-        check_settings(self)
+        check_settings(self, self._stats_window_size)
         self._warn_odd_pairs()
         self._init_round_state()
         self._save_format_version = SAVE_FORMAT_VERSION

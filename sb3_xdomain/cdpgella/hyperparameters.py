@@ -41,7 +41,8 @@ DEFAULT_NOVEL_DOMAIN_KWARGS: dict[str, Any] = {"n_trajectories": 50, "horizon": 
 #: normalised gradient step (one η for every domain). Measured best on held-apart suite seeds (docs/base_learners.md).
 DEFAULT_BASE_LEARNER_KWARGS: dict[str, Any] = {"hessian_weighting": "fisher", "normalize_step": True}
 #: The constructor arguments of release 0.1 that live in ``knowledge_base_kwargs`` or ``base_learner_kwargs`` since
-#: 0.2: a file of 0.1 holds them flat, and loading it sorts them into the two dicts (``persistence.load_model``).
+#: 0.2: a file of 0.1 holds them flat, and loading it sorts them into the two dicts
+#: (``persistence.convert_release_01_settings``, called by ``load``).
 FLAT_SETTINGS_OF_RELEASE_01 = ("n_components", "latent_dim", "mu1", "mu2", "mu3", "update_rule", "learning_rate_L",
                                "learning_rate_psi", "n_gradient_steps", "damping", "psi_init", "gamma",
                                "hessian_weighting", "hessian_ridge", "normalize_step")
@@ -290,15 +291,16 @@ def check_seed_and_verbose(seed: Any, verbose: Any) -> tuple[int | None, int]:
     return seed, check_integer("verbose", verbose, 0)
 
 
-def check_sb3_arguments(model: Any) -> None:
+def check_sb3_arguments(model: Any, stats_window_size: Any) -> None:
     """``seed``, ``verbose`` (:func:`check_seed_and_verbose`), ``policy_kwargs`` (a dict; its ``use_bias`` a bool),
-    ``tensorboard_log`` (a folder or None) and ``stats_window_size`` (an integer >= 1, its buffers bounded)."""
+    ``tensorboard_log`` (a folder or None) and ``stats_window_size`` (an integer >= 1, its buffers bounded; passed in,
+    as SB3 keeps it in the private ``_stats_window_size``)."""
     model.seed, model.verbose = check_seed_and_verbose(model.seed, model.verbose)
     if not isinstance(model.policy_kwargs, dict):
         raise ValueError(f"policy_kwargs must be a dict (e.g. dict(use_bias=True)), not {model.policy_kwargs!r}.")
     if model.tensorboard_log is not None and not isinstance(model.tensorboard_log, str | os.PathLike):
         raise ValueError(f"tensorboard_log must be a folder (str) or None, not {model.tensorboard_log!r}.")
-    window = check_integer("stats_window_size", model._stats_window_size, 1)
+    window = check_integer("stats_window_size", stats_window_size, 1)
     check_memory("stats_window_size", window, 200.0 * window, "the episode buffers (about 200 bytes an episode)")
     use_bias = model.policy_kwargs.get("use_bias", False)
     if not isinstance(use_bias, bool | np.bool_):
@@ -315,10 +317,13 @@ def settings_dict(name: str, value: Any) -> dict[str, Any]:
     return dict(value)
 
 
-def check_settings(model: Any) -> None:
+def check_settings(model: Any, stats_window_size: Any) -> None:
     """
     Check every setting of an algorithm object at construction and at load, before anything is learned; each
     error names the argument, its value and what is allowed (and, for a size, the memory it would need).
+
+    :param model: The algorithm object, its settings set (its public attributes are read and normalised).
+    :param stats_window_size: Its ``stats_window_size`` (SB3 keeps it as ``_stats_window_size``).
     """
     _check_choice("base_learner", model.base_learner_name, tuple(sorted(BASE_LEARNERS)))
     _check_choice("rollout_from", model.rollout_from, ROLLOUT_FROM)
@@ -326,7 +331,7 @@ def check_settings(model: Any) -> None:
     if model.start_check is not None:
         check_positive("start_check", model.start_check, allow_zero=True)
     _check_choice("knowledge_sharing", model.knowledge_sharing, SHARING_MODES)
-    check_sb3_arguments(model)
+    check_sb3_arguments(model, stats_window_size)
     model.n_trajectories = check_integer("n_trajectories", model.n_trajectories, 2)
     if model.horizon is not None:
         model.horizon = check_integer("horizon", model.horizon, 1)

@@ -3,23 +3,28 @@
 :class:`LifelongAlgorithm` is to :class:`~sb3_xdomain.CrossDomainPGELLA` what SB3's ``OnPolicyAlgorithm`` is to
 ``PPO``: the learning loop (rounds of a :class:`~sb3_xdomain.MultiDomainTaskStream`, counted as SB3 counts an
 on-policy algorithm with ``n_envs = n_trajectories``), the callbacks, logging, ``predict`` on a task's own or the
-stream's padded observation, ``evaluate_tasks``, ``set_env`` and the pickle-free ``save``/``load``. A subclass
-provides the round (:meth:`collect_round`), the knowledge (``knowledge``: a
+stream's padded observation, ``evaluate_tasks`` and ``set_env``. Its other concerns are mixins, each in its own
+module:
+
+- :class:`~sb3_xdomain.cdpgella.rollback.RoundRollback`: the round's snapshot and restore;
+- :class:`~sb3_xdomain.cdpgella.tasks.TaskRecords`: the learned tasks' records and the policies they act with;
+- :class:`~sb3_xdomain.cdpgella.persistence.ModelPersistence`: ``get_parameters``/``set_parameters`` and the
+  pickle-free ``save``/``load``;
+- :class:`~sb3_xdomain.cdpgella.sb3_interface.SB3Interface`: SB3's policy construction, policy names and seeding.
+
+A subclass provides the round (:meth:`collect_round`), the knowledge (``knowledge``: a
 :class:`~sb3_xdomain.knowledge.LifelongKnowledge`) and its updates (``update_knowledge_basis``,
 ``reencode_pending_tasks``, triggered by the default callbacks).
 """
 
 from __future__ import annotations
 
-import io
-import pathlib
 import time
 import warnings
 from collections.abc import Iterable
 from typing import Any, TypeVar
 
 import numpy as np
-import torch as th
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ConvertCallback
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
@@ -33,18 +38,17 @@ from sb3_xdomain.cdpgella.callbacks import (
     zero_policy_return,
 )
 from sb3_xdomain.cdpgella.environments import resolve_task_stream
-from sb3_xdomain.cdpgella.persistence import load_model, save_model
-from sb3_xdomain.cdpgella.policies import TaskPolicy
+from sb3_xdomain.cdpgella.persistence import ModelPersistence
 from sb3_xdomain.cdpgella.rollback import RoundRollback
 from sb3_xdomain.cdpgella.sb3_interface import SB3Interface
-from sb3_xdomain.cdpgella.tasks import bind_to_stream, learned_policy, new_record, resolve_name, starting_policy
+from sb3_xdomain.cdpgella.tasks import TaskRecords, bind_to_stream
 from sb3_xdomain.common.sampling import TrajectorySampler, make_sampler
 from sb3_xdomain.common.task_stream import MultiDomainTaskStream, Task
 
 SelfLifelongAlgorithm = TypeVar("SelfLifelongAlgorithm", bound="LifelongAlgorithm")
 
 
-class LifelongAlgorithm(RoundRollback, SB3Interface, BaseAlgorithm):
+class LifelongAlgorithm(RoundRollback, TaskRecords, ModelPersistence, SB3Interface, BaseAlgorithm):
     """
     The SB3 side of a lifelong learner over a task stream (see the module docstring). Not used on its own.
 
@@ -53,8 +57,8 @@ class LifelongAlgorithm(RoundRollback, SB3Interface, BaseAlgorithm):
     :mod:`sb3_xdomain.cdpgella.tasks`), ``_samplers``, ``_stream_state``, ``_last_round``, ``_last_sample``,
     ``_quiet_rounds`` and ``_own_task_spaces`` (whether the model's spaces are its single env's own:
     :func:`~sb3_xdomain.cdpgella.environments.resolve_task_stream`); and it implements :meth:`collect_round`,
-    ``start_weights``, ``update_knowledge_basis`` and ``reencode_pending_tasks``. SB3's parameters, policy
-    construction and seeding are :class:`~sb3_xdomain.cdpgella.sb3_interface.SB3Interface`'s.
+    ``start_weights``, ``update_knowledge_basis`` and ``reencode_pending_tasks``. The mixins it inherits are listed
+    in the module docstring.
     """
 
     task_stream: MultiDomainTaskStream | None
@@ -70,15 +74,6 @@ class LifelongAlgorithm(RoundRollback, SB3Interface, BaseAlgorithm):
         except ValueError as error:
             warnings.warn(f"The stream's saved position was not restored: {error}", stacklevel=3)
 
-    def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "task_stream", "_samplers", "base_learner", "sigma_schedule",
-                "_quiet_rounds", "_last_sample", "_deferred_saves"]
-
-    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
-        # The knowledge (L, every Ψ_g, s_t, α_t, Γ_t, the statistics) is stored as state dicts of tensors, so that
-        # get_parameters/set_parameters carry it and `torch.load(weights_only=True)` can read it back.
-        return ["policy", "knowledge"], []
-
     # ------------------------------------------------------------------ tasks
     @property
     def n_rounds(self) -> int:
@@ -86,41 +81,13 @@ class LifelongAlgorithm(RoundRollback, SB3Interface, BaseAlgorithm):
         return self._n_updates
 
     @property
-    def tasks(self) -> list[str]:
-        """The tasks learned so far, in the order they were first met."""
-        return self.knowledge.tasks
-
-    def task_group(self, task: int | str) -> str:
-        """The group (domain) of a learned task."""
-        return self.knowledge.task_groups[self._task_name(task)]
-
-    def learned_sigma(self, task: int | str) -> list[float] | None:
-        """The σ a learner that learns it (``"trnac"``) keeps for a task; ``None``: the model's ``sigma``."""
-        sigma = self._task_info[self._task_name(task)].get("sigma")
-        return None if sigma is None else list(sigma)
-
-    @property
     def last_round(self) -> dict[str, Any]:
         """What the latest round of :meth:`learn` did (task, group, mean return, steps, gradient norm)."""
         return dict(self._last_round)
 
-    def _task_name(self, key: int | str) -> str:
-        """Resolve a task index (of the current stream) or name to a learned task's name."""
-        return resolve_name(self._task_info, key, self.task_stream)
-
-    def _resolve_task_policy(self, key: int | str, start_unlearned: bool = False) -> TaskPolicy:
-        if start_unlearned:
-            starting = starting_policy(self, key)
-            if starting is not None:
-                return starting
-        return learned_policy(self, self._task_name(key))
-
     def transferred_weights(self, task: int | str) -> np.ndarray:
         """θ_t as a matrix Θ_t (n_a × n_x): Ψ_g L s_t (PG-ELLA: L_g s_t; PG: α_t)."""
         return self.knowledge.theta(self._task_name(task))
-
-    def _register_task(self, task: Task) -> None:
-        self._task_info.setdefault(task.name, new_record(task))["index"] = task.index
 
     def sampler(self, task: Task) -> TrajectorySampler:
         """The sampler of a task's trajectories (compiled where the domain allows; kept per task)."""
@@ -456,7 +423,7 @@ class LifelongAlgorithm(RoundRollback, SB3Interface, BaseAlgorithm):
             )
         return self.policy.predict(observation, state, episode_start, deterministic, task=task)
 
-    # ------------------------------------------------------------------ environments and persistence
+    # ------------------------------------------------------------------ environments
     def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
         """
         Hand the model another task stream, or a single env (bare or in a one-env DummyVecEnv; see
@@ -484,58 +451,3 @@ class LifelongAlgorithm(RoundRollback, SB3Interface, BaseAlgorithm):
         super().set_env(wrapped, force_reset=force_reset)
         self.task_stream = stream
         self._samplers = {}
-
-    def save(
-        self,
-        path: str | pathlib.Path | io.BufferedIOBase,
-        exclude: Iterable[str] | None = None,
-        include: Iterable[str] | None = None,
-    ) -> None:
-        """
-        Save everything (L, every Ψ_g, s_t, α_t, Γ_t, the statistics, the stream's position, the random state) as
-        data: the file holds no pickled object (:mod:`sb3_xdomain.cdpgella.persistence`). It is written beside its
-        destination and moved into place only once complete, so a save that fails half-way leaves a previous
-        file whole.
-
-        Called during a round of :meth:`learn` (by SB3's ``CheckpointCallback`` or ``EvalCallback`` in ``on_step``,
-        before the round's L/Ψ update), it writes the file once the round is complete: a file always holds a state
-        between rounds, from which a resumed run continues exactly as the uninterrupted one. (A checkpoint's name
-        counts the steps at the call; the file holds the round's end.)
-
-        :raises SerializationError: For a setting that cannot be saved as data (e.g. ``sigma`` given as a lambda:
-            use a float or an SB3 schedule); nothing is written.
-        """
-        deferred = getattr(self, "_deferred_saves", None)
-        if deferred is not None:
-            deferred.append((path, exclude, include))
-            return
-        self._stream_state = None if self.task_stream is None else self.task_stream.get_state()
-        save_model(self, path, exclude, include)
-
-    @classmethod
-    def load(  # type: ignore[override]
-        cls: type[SelfLifelongAlgorithm],
-        path: str | pathlib.Path | io.BufferedIOBase,
-        env: GymEnv | None = None,
-        device: th.device | str = "auto",
-        custom_objects: dict[str, Any] | None = None,
-        print_system_info: bool = False,
-        force_reset: bool = True,
-        allow_pickle_code_execution: bool = False,
-        **kwargs: Any,
-    ) -> SelfLifelongAlgorithm:
-        """
-        Load a model saved by :meth:`save`. Given the same stream (its tasks in any order), the model continues
-        where it stopped (the stream's position and every random state are restored).
-
-        Safe by default: nothing in the file is unpickled or run, and the model is checked like a new one.
-
-        :param allow_pickle_code_execution: Also accept a file whose data holds pickled Python objects (a model of
-            release 0.1): **unpickling runs code from the file**, so pass it only for a file you trust. Save the
-            loaded model again to convert it.
-        :raises FileNotFoundError: If the file is missing.
-        :raises ValueError: If the file is truncated or corrupt, not a model of this package, holds pickled objects
-            (without ``allow_pickle_code_execution``), or fails the checks (each error says which).
-        """
-        return load_model(cls, path, env=env, device=device, custom_objects=custom_objects, force_reset=force_reset,
-                          allow_pickle_code_execution=allow_pickle_code_execution, **kwargs)

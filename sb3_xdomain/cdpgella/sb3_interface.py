@@ -1,10 +1,9 @@
-"""Where a lifelong learner meets SB3's users' habits: its parameters, its policy, seeding and policy names.
+"""Where a lifelong learner meets SB3's users' habits: its policy, seeding and policy names.
 
 :class:`SB3Interface` is mixed into :class:`~sb3_xdomain.cdpgella.lifelong.LifelongAlgorithm` before SB3's
-``BaseAlgorithm``, whose methods of the same names it replaces or extends:
+``BaseAlgorithm``, whose methods of the same names it replaces or extends (``get_parameters``/``set_parameters``
+live with ``save``/``load`` in :class:`~sb3_xdomain.cdpgella.persistence.ModelPersistence`):
 
-- ``get_parameters``/``set_parameters``: tensor state dicts with SB3's key checks
-  (:mod:`sb3_xdomain.cdpgella.parameters`);
 - ``_get_policy_from_name``: an unknown policy name (``"MlpPolicy"``) says which policy to use;
 - ``set_random_seed``: also seeds the noise of ``predict(deterministic=False)``;
 - ``_make_policy``: the :class:`~sb3_xdomain.cdpgella.policies.LinearGaussianPolicy` over the model's spaces (a
@@ -13,16 +12,11 @@
 
 from __future__ import annotations
 
-import io
-import pathlib
 from typing import Any
 
-import torch as th
 from stable_baselines3.common.policies import BasePolicy
 
-from sb3_xdomain.cdpgella import parameters
-from sb3_xdomain.cdpgella.policies import LinearGaussianPolicy, TaskPolicy, check_policy_kwargs, noise_seed_for
-from sb3_xdomain.cdpgella.tasks import learned_policies
+from sb3_xdomain.cdpgella.policies import LinearGaussianPolicy, check_policy_kwargs, noise_seed_for
 
 
 class SB3Interface:
@@ -30,27 +24,6 @@ class SB3Interface:
 
     policy_aliases: dict[str, type[BasePolicy]]
     policy: Any
-
-    def get_parameters(self) -> dict[str, dict[str, th.Tensor]]:
-        """
-        The parameters as SB3 gives them: per object (``"policy"``, ``"knowledge"``), a state dict of tensors
-        (:mod:`sb3_xdomain.cdpgella.parameters`).
-        """
-        return parameters.get_parameters(self)
-
-    def set_parameters(
-        self,
-        load_path_or_dict: str | pathlib.Path | io.BufferedIOBase | dict[str, Any],
-        exact_match: bool = True,
-        device: th.device | str = "auto",
-    ) -> None:
-        """
-        Load parameters from :meth:`get_parameters` or a saved model, with SB3's checks: an unknown object is a
-        ``ValueError``; with ``exact_match``, so is a missing object, and a missing or unexpected key is a
-        ``RuntimeError``. The knowledge is replaced whole, and the policy's table is checked against it (see
-        :mod:`sb3_xdomain.cdpgella.parameters`); on an error nothing changes.
-        """
-        parameters.set_parameters(self, load_path_or_dict, exact_match, device)
 
     def _get_policy_from_name(self, policy_name: str) -> type[BasePolicy]:
         if policy_name in self.policy_aliases:
@@ -81,5 +54,3 @@ class SB3Interface:
         policy.bind(self._resolve_task_policy, self._learned_task_policies)
         return policy
 
-    def _learned_task_policies(self) -> list[TaskPolicy]:
-        return learned_policies(self)

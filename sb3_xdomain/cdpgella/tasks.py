@@ -1,10 +1,11 @@
-"""The algorithm's record of the tasks it has learned, and how a task named at ``predict`` is found.
+"""The algorithm's record of the tasks it has learned, how a task named at ``predict`` is found, and what it acts with.
 
 A learned task is known by its name; what the knowledge holds of it (its group, the shape of its policy, α_t, s_t)
 is in :class:`~sb3_xdomain.knowledge.LifelongKnowledge`. The record here keeps what the knowledge does not: its
 fingerprint (environment id, arguments and spaces), its action bounds and, for a learner that learns it, its σ.
 A task index is always read in the *current* stream (the stream's task at that position, then its name), so a
-model handed the same tasks in another order acts on each with its own policy.
+model handed the same tasks in another order acts on each with its own policy. :class:`TaskRecords` holds the
+methods that read the records of a model: what a learned task acts with, and what a task not learned yet starts from.
 """
 
 from __future__ import annotations
@@ -120,55 +121,101 @@ def resolve_name(records: dict[str, dict[str, Any]], key: int | str, stream: Mul
     )
 
 
-def learned_policy(model: Any, name: str) -> TaskPolicy:
-    """What a learned task acts with: its θ_t, its action bounds and dtype (float64 for records of release 0.1)."""
-    record, (_, n_features) = model._task_info[name], model.knowledge.task_shapes[name]
-    return TaskPolicy(
-        name=name,
-        index=int(record["index"]),
-        weights=model.knowledge.theta(name),
-        observation_dim=n_features - int(model.policy.use_bias),
-        action_low=np.asarray(record["action_low"], dtype=np.float64),
-        action_high=np.asarray(record["action_high"], dtype=np.float64),
-        action_dtype=np.dtype(record.get("action_dtype", "<f8")),
-    )
-
-
-def learned_policies(model: Any) -> list[TaskPolicy]:
-    """The policies of every learned task, in the order they were first met (the policy's state dict)."""
-    return [learned_policy(model, name) for name in model._task_info if model.knowledge.has_task(name)]
-
-
-def starting_policy(model: Any, key: int | str) -> TaskPolicy | None:
+class TaskRecords:
     """
-    What a task not learned yet acts with on the padded view (SB3's evaluate_policy, EvalCallback and rl-zoo3's
-    enjoy play every task of the stream): the policy it would start from, θ = 0 or its group's prior. Without a
-    stream (rl-zoo3's enjoy loads the model without its env) the task's own spaces are unknown: the zero policy
-    on the padded view. ``None`` for a learned task.
+    The learned tasks of a lifelong learner, as methods over its records (``_task_info``) and its knowledge: their
+    names, groups and σ, and the :class:`~sb3_xdomain.cdpgella.policies.TaskPolicy` each acts with. Mixed into
+    :class:`~sb3_xdomain.cdpgella.lifelong.LifelongAlgorithm`; not used on its own.
     """
-    if model.task_stream is not None:
-        try:
-            task = model.task_stream.task(key)
-        except KeyError:
+
+    _task_info: dict[str, dict[str, Any]]
+    knowledge: Any
+    policy: Any
+    task_stream: MultiDomainTaskStream | None
+    action_space: Any
+    observation_space: Any
+
+    def start_weights(self, task: Task) -> np.ndarray:
+        """The weights a task not learned yet starts from (the algorithm's)."""
+        raise NotImplementedError
+
+    @property
+    def tasks(self) -> list[str]:
+        """The tasks learned so far, in the order they were first met."""
+        return self.knowledge.tasks
+
+    def task_group(self, task: int | str) -> str:
+        """The group (domain) of a learned task."""
+        return self.knowledge.task_groups[self._task_name(task)]
+
+    def learned_sigma(self, task: int | str) -> list[float] | None:
+        """The σ a learner that learns it (``"trnac"``) keeps for a task; ``None``: the model's ``sigma``."""
+        sigma = self._task_info[self._task_name(task)].get("sigma")
+        return None if sigma is None else list(sigma)
+
+    def _task_name(self, key: int | str) -> str:
+        """Resolve a task index (of the current stream) or name to a learned task's name."""
+        return resolve_name(self._task_info, key, self.task_stream)
+
+    def _register_task(self, task: Task) -> None:
+        self._task_info.setdefault(task.name, new_record(task))["index"] = task.index
+
+    def _resolve_task_policy(self, key: int | str, start_unlearned: bool = False) -> TaskPolicy:
+        # What the policy acts with for ``key`` (it is bound to this method): a learned task's θ_t, or with
+        # ``start_unlearned`` (the padded view) the start of a task of the stream not learned yet.
+        if start_unlearned:
+            starting = self._starting_policy(key)
+            if starting is not None:
+                return starting
+        return self._learned_policy(self._task_name(key))
+
+    def _learned_policy(self, name: str) -> TaskPolicy:
+        """What a learned task acts with: its θ_t, its action bounds and dtype (float64 for records of release 0.1)."""
+        record, (_, n_features) = self._task_info[name], self.knowledge.task_shapes[name]
+        return TaskPolicy(
+            name=name,
+            index=int(record["index"]),
+            weights=self.knowledge.theta(name),
+            observation_dim=n_features - int(self.policy.use_bias),
+            action_low=np.asarray(record["action_low"], dtype=np.float64),
+            action_high=np.asarray(record["action_high"], dtype=np.float64),
+            action_dtype=np.dtype(record.get("action_dtype", "<f8")),
+        )
+
+    def _learned_task_policies(self) -> list[TaskPolicy]:
+        """The policies of every learned task, in the order they were first met (the policy's state dict)."""
+        return [self._learned_policy(name) for name in self._task_info if self.knowledge.has_task(name)]
+
+    def _starting_policy(self, key: int | str) -> TaskPolicy | None:
+        """
+        What a task not learned yet acts with on the padded view (SB3's evaluate_policy, EvalCallback and rl-zoo3's
+        enjoy play every task of the stream): the policy it would start from, θ = 0 or its group's prior. Without a
+        stream (rl-zoo3's enjoy loads the model without its env) the task's own spaces are unknown: the zero policy
+        on the padded view. ``None`` for a learned task.
+        """
+        if self.task_stream is not None:
+            try:
+                task = self.task_stream.task(key)
+            except KeyError:
+                return None
+            if task.name in self._task_info:
+                return None
+            return TaskPolicy(name=task.name, index=task.index, weights=self.start_weights(task),
+                              observation_dim=task.observation_dim,
+                              action_low=np.asarray(task.action_space.low, dtype=np.float64),
+                              action_high=np.asarray(task.action_space.high, dtype=np.float64),
+                              action_dtype=np.dtype(task.action_space.dtype))
+        if isinstance(key, str) and key in self._task_info:
             return None
-        if task.name in model._task_info:
+        if not isinstance(key, str) and any(r["index"] == int(key) for r in self._task_info.values()):
             return None
-        return TaskPolicy(name=task.name, index=task.index, weights=model.start_weights(task),
-                          observation_dim=task.observation_dim,
-                          action_low=np.asarray(task.action_space.low, dtype=np.float64),
-                          action_high=np.asarray(task.action_space.high, dtype=np.float64),
-                          action_dtype=np.dtype(task.action_space.dtype))
-    if isinstance(key, str) and key in model._task_info:
-        return None
-    if not isinstance(key, str) and any(r["index"] == int(key) for r in model._task_info.values()):
-        return None
-    # The model's spaces: a single task's own, or the padded view (the state, then the task index).
-    own = bool(getattr(model, "_own_task_spaces", False))
-    n_actions = model.action_space.shape[0]  # type: ignore[index]
-    n_features = model.observation_space.shape[0] - (0 if own else 1)  # type: ignore[index]
-    return TaskPolicy(name=str(key), index=int(key) if not isinstance(key, str) else -1,
-                      weights=np.zeros((n_actions, n_features + int(model.policy.use_bias))),
-                      observation_dim=n_features,
-                      action_low=np.asarray(model.action_space.low, dtype=np.float64),  # type: ignore[union-attr]
-                      action_high=np.asarray(model.action_space.high, dtype=np.float64),  # type: ignore[union-attr]
-                      action_dtype=np.dtype(model.action_space.dtype))
+        # The model's spaces: a single task's own, or the padded view (the state, then the task index).
+        own = bool(getattr(self, "_own_task_spaces", False))
+        n_actions = self.action_space.shape[0]
+        n_features = self.observation_space.shape[0] - (0 if own else 1)
+        return TaskPolicy(name=str(key), index=int(key) if not isinstance(key, str) else -1,
+                          weights=np.zeros((n_actions, n_features + int(self.policy.use_bias))),
+                          observation_dim=n_features,
+                          action_low=np.asarray(self.action_space.low, dtype=np.float64),
+                          action_high=np.asarray(self.action_space.high, dtype=np.float64),
+                          action_dtype=np.dtype(self.action_space.dtype))
