@@ -191,14 +191,10 @@ class _RoundCallback(BaseCallback):
     def _on_step(self) -> bool:
         return True
 
-    def _on_rollout_end(self) -> None:
+    def _due(self) -> bool:
         # Count the model's rounds (not this callback's calls) so a schedule carries over from one learn() to the
         # next and across save/load.
-        if self.model.n_rounds % self.every == 0:
-            self._on_round()
-
-    def _on_round(self) -> None:
-        raise NotImplementedError
+        return self.model.n_rounds % self.every == 0
 
 
 class BasisUpdateCallback(_RoundCallback):
@@ -214,8 +210,9 @@ class BasisUpdateCallback(_RoundCallback):
     :param verbose: Verbosity level.
     """
 
-    def _on_round(self) -> None:
-        self.model.update_knowledge_basis()
+    def _on_rollout_end(self) -> None:
+        if self._due():
+            self.model.update_knowledge_basis()
 
 
 class ReencodeCallback(_RoundCallback):
@@ -230,8 +227,9 @@ class ReencodeCallback(_RoundCallback):
     :param verbose: Verbosity level.
     """
 
-    def _on_round(self) -> None:
-        self.model.reencode_pending_tasks()
+    def _on_rollout_end(self) -> None:
+        if self._due():
+            self.model.reencode_pending_tasks()
 
 
 class StopTrainingWhenAllTasksSeen(BaseCallback):

@@ -409,7 +409,8 @@ class CrossDomainPGELLA(LifelongAlgorithm):
         diagnostics = {"delta_L": 0.0, "delta_psi": 0.0}
         with self._all_or_nothing():
             for group in self._pending_basis_groups:
-                step = self.knowledge.update_basis(group)
+                base = self.knowledge.base_for(group)  # None for PG: no knowledge base
+                step = {} if base is None else base.update_basis(group)
                 diagnostics["delta_L"] += step.get("delta_L", 0.0)
                 diagnostics["delta_psi"] += step.get("delta_psi", 0.0)
         self._pending_basis_groups = []
@@ -427,7 +428,9 @@ class CrossDomainPGELLA(LifelongAlgorithm):
             for group in dict.fromkeys(self.knowledge.task_groups[name] for name in self._pending_reencode):
                 revived += self.knowledge.revive_dead_columns(group)
             for name in self._pending_reencode:
-                self.knowledge.reencode(name)
+                base = self.knowledge.base_for(self.knowledge.task_groups[name])
+                if base is not None:
+                    base.reencode(name)
         self._record("train/revived_columns", revived)
         count = len(self._pending_reencode)
         self._pending_reencode = []

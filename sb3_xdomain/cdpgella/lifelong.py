@@ -181,7 +181,11 @@ class LifelongAlgorithm(RoundRollback, TaskRecords, ModelPersistence, SB3Interfa
                 self._take_successes(task)  # episodes run between rounds (evaluations) are not the round's
                 before = self._round_snapshot(task, progress)
                 self._deferred_saves = []  # what callbacks save during the round, written once it is complete
-                keep_going = self._learn_round(task, callback, log_interval)
+                keep_going = self._collect_round(task, callback)
+                # The L/Ψ update and the Lasso re-encoding (BasisUpdateCallback, ReencodeCallback), here in learn
+                # itself so that the update's solve is few frames below learn (docs/design.md, "One round").
+                callback.on_rollout_end()
+                self._log_round(self._last_round, log_interval)
                 saves, self._deferred_saves = self._deferred_saves, None
                 for arguments in saves:
                     self.save(*arguments)
@@ -197,23 +201,23 @@ class LifelongAlgorithm(RoundRollback, TaskRecords, ModelPersistence, SB3Interfa
         callback.on_training_end()
         return self
 
-    def _learn_round(self, task: Task, callback: BaseCallback, log_interval: int | None) -> bool:
+    def _collect_round(self, task: Task, callback: BaseCallback) -> bool:
         """
-        One round of :meth:`learn` on ``task``: the round, its callbacks, its log (R0 measured for it) and the
-        logger's dump. :meth:`learn` puts everything back if any of it raises.
+        The first part of a round of :meth:`learn` on ``task``: sample and record it, then its ``on_step`` calls.
 
         :return: Whether the callbacks asked to go on.
         """
         self._last_round = self.collect_round(task)
         self._n_updates += 1
-        keep_going = self._step_callbacks(callback, task)
-        callback.on_rollout_end()
-        self._record_round(self._last_round)
+        return self._step_callbacks(callback, task)
+
+    def _log_round(self, round_info: dict[str, Any], log_interval: int | None) -> None:
+        """The last part of a round of :meth:`learn`: its log (R0 measured for it) and the logger's dump."""
+        self._record_round(round_info)
         if log_interval is not None and self._n_updates % log_interval == 0:
             if self.ep_success_buffer:  # as SB3's on-policy algorithms log it
                 self.logger.record("rollout/success_rate", safe_mean(list(self.ep_success_buffer)))
             self.dump_logs()
-        return keep_going
 
     def _step_callbacks(self, callback: BaseCallback, task: Task) -> bool:
         """

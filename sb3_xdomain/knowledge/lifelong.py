@@ -157,17 +157,6 @@ class LifelongKnowledge:
             self.alphas[task] = alpha.copy()
         self.visits[task] = self.visits.get(task, 0) + 1
 
-    def update_basis(self, group: str) -> dict[str, float]:
-        """Update L (and Ψ_g): paper eq. 6–7, or the exact alternating solves. Empty without sharing."""
-        base = self.base_for(group)
-        return {} if base is None else base.update_basis(group)
-
-    def reencode(self, task: str) -> None:
-        """Re-encode s_t with the Lasso in the current basis of the task's group."""
-        base = self.base_for(self.task_groups[task])
-        if base is not None:
-            base.reencode(task)
-
     def revive_dead_columns(self, group: str) -> int:
         base = self.base_for(group)
         return 0 if base is None else base.revive_dead_columns()

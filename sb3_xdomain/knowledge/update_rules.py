@@ -95,33 +95,6 @@ def system_psi(kb: KnowledgeState, group: str, L: np.ndarray) -> tuple[np.ndarra
     return M, r
 
 
-def solve(M: np.ndarray, r: np.ndarray, what: str) -> np.ndarray:
-    """``M x = r`` for a symmetric PSD ``M``: Cholesky, or the minimum-norm least squares if ``M`` is singular."""
-    M = 0.5 * (M + M.T)
-    if not all_finite(M, r):
-        raise too_large(f"the system of the exact {what} solve")
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("error", scipy.linalg.LinAlgWarning)
-            x = scipy.linalg.solve(M, r, assume_a="pos", check_finite=False)
-    except (np.linalg.LinAlgError, scipy.linalg.LinAlgWarning, ValueError):
-        # singular or not numerically PD (μ = 0 and no data in some direction): least squares, min-norm
-        try:
-            x = scipy.linalg.lstsq(M, r, check_finite=False)[0]
-        except (np.linalg.LinAlgError, ValueError, ArithmeticError) as error:
-            raise library_error(f"the least-squares {what} solve", error) from error
-    if not np.all(np.isfinite(x)):
-        raise ValueError(f"the exact {what} solve produced NaN/inf; the statistics are badly scaled")
-    return x
-
-
-def solve_damped(M: np.ndarray, r: np.ndarray, previous: np.ndarray, rho: float, what: str) -> np.ndarray:
-    """The proximal block solve ``argmin_v vᵀ M v − 2 rᵀ v + ρ ||v − v_prev||²``; ``ρ = 0`` is the exact one."""
-    if rho == 0.0:
-        return solve(M, r, what)
-    return solve(M + rho * np.eye(M.shape[0]), r + rho * previous, what)
-
-
 def auto_step(M: np.ndarray) -> float:
     """1 / Lipschitz constant of a block: ê is vᵀ M v − 2 rᵀ v + const in it, so its Hessian is 2M."""
     symmetric = 0.5 * (M + M.T)
@@ -137,15 +110,40 @@ def auto_step(M: np.ndarray) -> float:
 def exact_step(
     kb: KnowledgeState, group: str, L: np.ndarray, psis: dict[str, np.ndarray], update_L: bool, update_psi: bool
 ) -> tuple[np.ndarray, np.ndarray]:
-    """One damped exact block solve of ``L`` (at every group's Ψ in ``psis``), then of ``Ψ_g`` at the new ``L``."""
+    """
+    One damped exact block solve of ``L`` (at every group's Ψ in ``psis``), then of ``Ψ_g`` at the new ``L``: each
+    the proximal ``argmin_v vᵀ M v − 2 rᵀ v + ρ ||v − v_prev||²`` (``ρ`` = ``damping``; 0: the exact block minimum)
+    of a symmetric PSD ``M``, by Cholesky, or the minimum-norm least squares if ``M`` is singular.
+
+    The two solves are one loop, not a helper called twice, so that the solve is the second frame below
+    :meth:`KnowledgeBase.update_basis` (``docs/design.md``, "One round, top to bottom").
+    """
     d, k, d_g = kb.latent_dim_, kb.n_components, kb.param_dims_[group]
     psi = psis[group]
-    if update_L:
-        M, r = system_L(kb, psis)
-        L = mat(solve_damped(M, r, vec(L), kb.damping, "L"), d, k)
-    if update_psi:
-        M, r = system_psi(kb, group, L)
-        psi = mat(solve_damped(M, r, vec(psi), kb.damping, "Ψ"), d_g, d)
+    for what in [name for name, wanted in (("L", update_L), ("Ψ", update_psi)) if wanted]:
+        # Ψ's system is built at the L just solved.
+        M, r = system_L(kb, psis) if what == "L" else system_psi(kb, group, L)
+        if kb.damping != 0.0:
+            M, r = M + kb.damping * np.eye(M.shape[0]), r + kb.damping * vec(L if what == "L" else psi)
+        M = 0.5 * (M + M.T)
+        if not all_finite(M, r):
+            raise too_large(f"the system of the exact {what} solve")
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("error", scipy.linalg.LinAlgWarning)
+                x = scipy.linalg.solve(M, r, assume_a="pos", check_finite=False)
+        except (np.linalg.LinAlgError, scipy.linalg.LinAlgWarning, ValueError):
+            # singular or not numerically PD (μ = 0 and no data in some direction): least squares, min-norm
+            try:
+                x = scipy.linalg.lstsq(M, r, check_finite=False)[0]
+            except (np.linalg.LinAlgError, ValueError, ArithmeticError) as error:
+                raise library_error(f"the least-squares {what} solve", error) from error
+        if not np.all(np.isfinite(x)):
+            raise ValueError(f"the exact {what} solve produced NaN/inf; the statistics are badly scaled")
+        if what == "L":
+            L = mat(x, d, k)
+        else:
+            psi = mat(x, d_g, d)
     return L, psi
 
 
