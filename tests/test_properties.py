@@ -171,7 +171,8 @@ kb_params = st.fixed_dictionaries({
 INJECTION_POINTS = [
     (kb_module, "lasso_code"), (kb_module, "fit_projection"), (kb_module, "revive_columns"),
     (kb_module, "basis_steps"), (statistics.GroupStatistics, "add"), (encoding, "sqrt_factor"),
-    (encoding.Lasso, "fit"), (update_rules, "solve"), (update_rules, "system_L"), (update_rules, "system_psi"),
+    (encoding.Lasso, "fit"), (update_rules.scipy.linalg, "solve"), (update_rules, "system_L"),
+    (update_rules, "system_psi"),
 ]
 
 
