@@ -1,7 +1,7 @@
 """
 Tuned baselines: rl-zoo3 hyperparameter files ``hyperparams/<algo>.yml`` keyed by the six domain ids (shipped:
-:data:`TUNED_ALGOS`, ``ars.yml``; PPO, TRPO, SAC and TD3 are not tuned yet, see ``docs/results.md``), and the API
-that builds a model from them as rl-zoo3 would.
+:data:`TUNED_ALGOS`, ``ars.yml`` and ``ppo.yml``; TRPO, SAC and TD3 are not tuned yet, see ``docs/results.md``), and
+the API that builds a model from them as rl-zoo3 would.
 
 Anyone can run a tuned baseline with the zoo (it hands algorithms other than its own straight to rl-zoo3)::
 
@@ -61,9 +61,8 @@ from torch import nn
 import sb3_xdomain.envs as xdomain_envs
 from sb3_xdomain.envs import ENV_IDS, make_paper_suite, reference_returns
 
-# The files shipped (PPO's search was cut short at 2-6 of its 16 trials: no file); FIXED lists every algorithm the
-# commands can tune.
-TUNED_ALGOS = ("ars",)
+# The files shipped; FIXED lists every algorithm the commands can tune.
+TUNED_ALGOS = ("ars", "ppo")
 HYPERPARAMS_PACKAGE = "sb3_xdomain.hyperparams"
 TUNING_SEED = 1000
 N_TRIALS = 16
@@ -99,15 +98,10 @@ NOTES = {
            "studies. DoubleCartPole's study was stopped after 3 trials (1-2 min a trial) to give the other domains "
            "theirs first, then resumed with --seed 1001 (rl-zoo3 seeds its sampler with --seed: the same seed would "
            "draw the same random trials again; the task is the same, the env's start-state noise is seeded 1001).",
-    "ppo": "UNFINISHED (the deadline; rl-zoo3's PPO trials cost 40 s here, the sampler's n_steps 32 with n_epochs 20 "
-           "much more): each domain got only the trials it lists (6 on SimpleMass, 5 on DoubleMass, CartPole and "
-           "DoubleCartPole, 2 on Bicycle and Helicopter; --seed 1000), "
-           "all drawn at random (rl-zoo3's TPE starts after 10 random trials), so these entries come from a short "
-           "random search, not from 16 TPE trials; where the best sits at a bound of rl-zoo3's ranges (each "
-           "domain says which) they were not widened. To finish: resume each study with the trials it lacks "
-           "(--n-trials 16-n) and --seed 1001 "
-           "(rl-zoo3 seeds its sampler with --seed: the same seed would draw the same random trials again), then "
-           "write.",
+    "ppo": "Every domain got its 16 trials with rl-zoo3's ranges (release 0.3; 40-70 s a trial on the busy 2-core "
+           "machine, about 15 minutes a domain). The ranges were not widened where a best trial sat at a bound (each "
+           "domain says which): widening would have given PPO more trials than our own settings got, unless its "
+           "16 were split between the two ranges.",
 }
 ACTIVATIONS = {name: getattr(nn, name) for name in ("Tanh", "ReLU", "ELU", "LeakyReLU", "Sigmoid", "Identity")}
 

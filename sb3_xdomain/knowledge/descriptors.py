@@ -189,6 +189,11 @@ def descriptor_regression(alphas: np.ndarray, descriptors: np.ndarray, descripto
     return mean_alpha + within_spread(deviation, alphas - mean_alpha)
 
 
+def _squared_norm(vector: np.ndarray, metric: np.ndarray) -> float:
+    """``vᵀ M v``."""
+    return float(vector @ metric @ vector)
+
+
 def checked_descriptor(descriptor: object, task: str, expected_size: int | None) -> np.ndarray:
     """A descriptor as a float vector after checking it; ``ValueError`` naming the task and what is wrong."""
     try:
@@ -244,9 +249,9 @@ def zero_shot_theta(kb: KnowledgeState, group: str, descriptor: np.ndarray,
     """
     A new task's zero-shot parameters from its descriptor: through the basis, ``B_g E[s | φ]``, or entry by entry,
     the ridge regression of the group's α_t on the descriptors (:func:`descriptor_regression`), whichever predicts
-    the group's own tasks better when each is left out in turn (the squared error to its α_t, summed). The basis
-    shares ``k`` components among every domain: enough for one domain's variation, too few for another's, and the
-    group's own tasks say which (``docs/prior.md``). ``dictionary`` is the group's (:func:`group_dictionary`).
+    the group's own tasks better when each is left out in turn (the squared error to its α_t in its Γ_t, summed).
+    The basis shares ``k`` components among every domain: enough for one domain's variation, too few for another's,
+    and the group's own tasks say which (``docs/prior.md``). ``dictionary`` is the group's (:func:`group_dictionary`).
     """
     members = [t for t, g in kb.task_groups_.items() if g == group and t in kb.descriptors_]
     basis = kb.psi_[group] @ kb.L_
@@ -254,13 +259,16 @@ def zero_shot_theta(kb: KnowledgeState, group: str, descriptor: np.ndarray,
     descriptors = np.array([kb.descriptors_[t] for t in members])
     codes = np.array([kb.codes_[t] for t in members])
     errors = np.zeros(2)
-    for i in range(len(members)):
+    for i, member in enumerate(members):
         keep = np.arange(len(members)) != i
         left_out = fit_dictionary(codes[keep], descriptors[keep], 0.0)
         code = left_out.zero_shot_code(descriptors[i]) if left_out is not None else codes[keep].mean(axis=0)
         through_basis = basis @ code
         entry_wise = descriptor_regression(alphas[keep], descriptors[keep], descriptors[i])
-        errors += [np.sum((through_basis - alphas[i]) ** 2), np.sum((entry_wise - alphas[i]) ** 2)]
+        # Each miss in the left-out task's own metric Γ_t: ||θ − α_t||²_Γt is the second-order loss of its return
+        # that eq. 5 itself uses, so a gain entry the return hardly depends on counts for little.
+        hessian = kb.hessians_[member]
+        errors += [_squared_norm(through_basis - alphas[i], hessian), _squared_norm(entry_wise - alphas[i], hessian)]
     if errors[0] <= errors[1]:
         return basis @ dictionary.zero_shot_code(descriptor)
     return descriptor_regression(alphas, descriptors, descriptor)
