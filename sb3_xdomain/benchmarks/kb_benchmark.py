@@ -158,6 +158,19 @@ UPDATE_VARIANTS = {
 }
 
 
+def _synthetic_task(group: int, rng: np.random.Generator, L_true: np.ndarray, psi_true: dict[int, np.ndarray],
+                    noise: float) -> tuple[np.ndarray, np.ndarray]:
+    """One task of :func:`stream_study`'s known model: ``α = Ψ*_g L* s* + noise`` (two non-zero code entries) and a
+    random positive definite Γ."""
+    k = L_true.shape[1]
+    code = np.zeros(k)
+    code[rng.choice(k, size=2, replace=False)] = rng.standard_normal(2)
+    alpha = psi_true[group] @ L_true @ code
+    alpha = alpha + noise * rng.standard_normal(alpha.shape)
+    factor = rng.standard_normal((alpha.size, alpha.size))
+    return alpha, factor @ factor.T / alpha.size + 0.1 * np.eye(alpha.size)
+
+
 def stream_study(
     psi_inits: Sequence[str] = ("fit", "identity", "random"),
     variants: Sequence[str] = tuple(UPDATE_VARIANTS),
@@ -195,20 +208,10 @@ def stream_study(
         rng = np.random.default_rng(1000 + seed)
         L_true = rng.standard_normal((d, k))
         psi_true = {g: rng.standard_normal((dg, d)) / np.sqrt(d) for g, dg in enumerate((*old_dims, new_dim))}
-
-        def make_task(
-            group: int, rng: np.random.Generator = rng, L_true: np.ndarray = L_true, psi_true: dict = psi_true
-        ) -> tuple[np.ndarray, np.ndarray]:
-            code = np.zeros(k)
-            code[rng.choice(k, size=2, replace=False)] = rng.standard_normal(2)
-            alpha = psi_true[group] @ L_true @ code
-            alpha = alpha + noise * rng.standard_normal(alpha.shape)
-            factor = rng.standard_normal((alpha.size, alpha.size))
-            return alpha, factor @ factor.T / alpha.size + 0.1 * np.eye(alpha.size)
-
-        old = {(g, i): make_task(g) for g in range(len(old_dims)) for i in range(n_old_tasks)}
-        new = [make_task(len(old_dims)) for _ in range(n_new_tasks)]
-        held_out = [make_task(len(old_dims)) for _ in range(n_held_out)]
+        truth = (rng, L_true, psi_true, noise)
+        old = {(g, i): _synthetic_task(g, *truth) for g in range(len(old_dims)) for i in range(n_old_tasks)}
+        new = [_synthetic_task(len(old_dims), *truth) for _ in range(n_new_tasks)]
+        held_out = [_synthetic_task(len(old_dims), *truth) for _ in range(n_held_out)]
         order = list(old) * n_passes
         rng.shuffle(order)
         for psi_init in psi_inits:
