@@ -5,6 +5,7 @@ example database."""
 from __future__ import annotations
 
 import copy
+import json
 import os
 import pathlib
 import tempfile
@@ -63,3 +64,15 @@ def rewrite(source: pathlib.Path, target: pathlib.Path,
         for name, content in entries.items():
             archive.writestr(name, content)
     return target
+
+
+def set_data_entry(key: str, value: Any):
+    """An edit for :func:`rewrite`: the file's ``data`` entry with ``key`` set to ``value``."""
+
+    def edit(entries):
+        data = json.loads(entries["data"])
+        data[key] = value
+        entries["data"] = json.dumps(data).encode()
+        return entries
+
+    return edit

@@ -12,7 +12,7 @@ from unittest import mock
 
 import numpy as np
 import pytest
-from conftest import model_state, rewrite, same
+from conftest import model_state, rewrite, same, set_data_entry
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.utils import LinearSchedule
@@ -38,18 +38,6 @@ def make_model(cls: type = CrossDomainPGELLA, env: Any = None, **kwargs: Any) ->
     kwargs.setdefault("n_trajectories", N)
     kwargs.setdefault("seed", 0)
     return cls("LinearGaussianPolicy", env if env is not None else stream(), **kwargs)
-
-
-def set_data_entry(key: str, value: Any):
-    """An edit for :func:`rewrite`: the file's ``data`` entry with ``key`` set to ``value``."""
-
-    def edit(entries):
-        data = json.loads(entries["data"])
-        data[key] = value
-        entries["data"] = json.dumps(data).encode()
-        return entries
-
-    return edit
 
 
 # ------------------------------------------------------------------------------------------------ model files' keys

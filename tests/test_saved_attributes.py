@@ -3,12 +3,10 @@ list ``SAVED_ATTRIBUTES``, which must agree with what ``save`` writes."""
 
 from __future__ import annotations
 
-import json
 import pathlib
-from typing import Any
 
 import pytest
-from conftest import rewrite
+from conftest import rewrite, set_data_entry
 
 from sb3_xdomain import PG, PGELLA, CrossDomainPGELLA, make_suite_stream
 from sb3_xdomain.common.serialization import CorruptModelFileError, read_model_zip
@@ -44,29 +42,19 @@ def test_what_save_writes_is_what_load_may_set(cls, kwargs, tmp_path):
     cls.load(tmp_path / "model.zip", env=stream()).learn(N * HORIZON)
 
 
-def set_entry(key: str, value: Any):
-    def edit(entries):
-        data = json.loads(entries["data"])
-        data[key] = value
-        entries["data"] = json.dumps(data).encode()
-        return entries
-
-    return edit
-
-
 @pytest.mark.parametrize("key, value", [("_rng", 1), ("ep_info_buffer", 5), ("_task_info", []),
                                         ("policy_class", "LinearGaussianPolicy"), ("n_trajectories", True),
                                         ("tensorboard_log", 5), ("observation_space", 5), ("sigma", "x"),
                                         ("_pending_reencode", {"a": 1})])
 def test_a_declared_attribute_of_another_kind_is_refused(saved_file, tmp_path, key, value):
-    crafted = rewrite(saved_file, tmp_path / "crafted.zip", set_entry(key, value))
+    crafted = rewrite(saved_file, tmp_path / "crafted.zip", set_data_entry(key, value))
     with pytest.raises(CorruptModelFileError, match=f"entry '{key}' is"):
         CrossDomainPGELLA.load(crafted, env=stream())
 
 
 @pytest.mark.parametrize("key", ["save", "predict", "learn", "__dict__", "undeclared"])
 def test_a_data_entry_outside_the_list_is_refused_by_name(saved_file, tmp_path, key):
-    crafted = rewrite(saved_file, tmp_path / "crafted.zip", set_entry(key, 0))
+    crafted = rewrite(saved_file, tmp_path / "crafted.zip", set_data_entry(key, 0))
     with pytest.raises(CorruptModelFileError, match=f"'{key}'.*SAVED_ATTRIBUTES"):
         CrossDomainPGELLA.load(crafted, env=stream())
 
