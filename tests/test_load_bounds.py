@@ -156,3 +156,24 @@ def test_a_tensor_entry_that_declares_more_than_its_records_is_refused(saved, tm
     with pytest.raises(CorruptModelFileError, match="compressed records"):
         CrossDomainPGELLA.load(deflated, env=stream())
     CrossDomainPGELLA.load(craft(saved, tmp_path / "same.zip", "knowledge.pth", iter([knowledge])), env=stream())
+
+
+@pytest.mark.parametrize("bound", ["MAX_DATA_BYTES", "MAX_JSON_VALUES"])
+def test_save_refuses_a_data_entry_that_load_would_refuse(tmp_path, monkeypatch, bound):
+    # A file this package writes must be one it can read: a model whose task records outgrow the load bounds fails
+    # at save, with the previous file kept, not at a later load.
+    from sb3_xdomain.common import serialization
+
+    model = CrossDomainPGELLA("LinearGaussianPolicy", stream(), n_trajectories=4, seed=0)
+    model.learn(2 * 4 * 10)
+    path = tmp_path / "model.zip"
+    model.save(path)
+    before = path.read_bytes()
+    data = json.loads(zipfile.ZipFile(path).read("data"))
+    size = len(zipfile.ZipFile(path).read("data"))
+    monkeypatch.setattr(serialization, bound, size // 2 if bound == "MAX_DATA_BYTES" else len(json.dumps(data)) // 40)
+    with pytest.raises(serialization.SerializationError, match="more than a file may hold to load again"):
+        model.save(path)
+    assert path.read_bytes() == before
+    monkeypatch.undo()
+    CrossDomainPGELLA.load(path, env=stream())

@@ -264,6 +264,11 @@ def read_bounded(archive: zipfile.ZipFile, name: str, label: str, limit: int | N
     raise CorruptModelFileError(label, problem)
 
 
+def _json_values_bound(raw: bytes) -> int:
+    """An upper bound of the values JSON text holds, from its separators and brackets (strings may hold marks too)."""
+    return sum(raw.count(mark) for mark in (b",", b":", b"[", b"{")) + 1
+
+
 def parse_json(text: bytes | str, what: str, max_values: int = MAX_JSON_VALUES) -> Any:
     """
     JSON text as data, bounded: at most ``max_values`` values (counted before parsing, from the separators and
@@ -275,7 +280,7 @@ def parse_json(text: bytes | str, what: str, max_values: int = MAX_JSON_VALUES) 
     :raises ValueError: For text that is no JSON, holds too many values or is nested too deep, naming the bound.
     """
     raw = text.encode() if isinstance(text, str) else text
-    values = sum(raw.count(mark) for mark in (b",", b":", b"[", b"{")) + 1  # an upper bound (strings may hold marks)
+    values = _json_values_bound(raw)
     if values > max_values:
         raise ValueError(f"{what} holds up to {values:,} JSON values, more than the {max_values:,} it may hold")
     try:
@@ -497,6 +502,20 @@ def _write_archive(stream: IO[bytes], text: str | None, params: dict[str, Any] |
         archive.writestr("system_info.txt", get_system_info(print_info=False)[1])
 
 
+def _check_loadable(text: str) -> None:
+    """Refuse to write a ``data`` entry that loading would refuse (:data:`MAX_DATA_BYTES`, :data:`MAX_JSON_VALUES`):
+    a file this package writes must be one it can read, so a model too large for the bounds fails at ``save``, with
+    the previous file left as it was, instead of at a later ``load``."""
+    raw = text.encode()
+    values = _json_values_bound(raw)
+    if len(raw) > MAX_DATA_BYTES or values > MAX_JSON_VALUES:
+        raise SerializationError(
+            f"The model's 'data' entry (task records, buffers, settings) would be {len(raw):,} bytes holding up to "
+            f"{values:,} JSON values, more than a file may hold to load again ({MAX_DATA_BYTES:,} bytes, "
+            f"{MAX_JSON_VALUES:,} values: the bounds that cap what loading a file may take, about 25,000 tasks). "
+            "Nothing was written.")
+
+
 def write_model_zip(path_or_file: PathOrFile, data: dict[str, Any] | None, params: dict[str, Any] | None = None,
                     pytorch_variables: Any = None, *, classes: Classes = None) -> pathlib.Path | None:
     """
@@ -518,6 +537,8 @@ def write_model_zip(path_or_file: PathOrFile, data: dict[str, Any] | None, param
         raise SerializationError(f"data's keys must be attribute names, not {list(data)!r}.")
     encoded = None if data is None else {k: encode_value(v, f"data[{k!r}]", classes) for k, v in data.items()}
     text = None if encoded is None else json.dumps(encoded, indent=4, allow_nan=False)
+    if text is not None:
+        _check_loadable(text)
     if not isinstance(path_or_file, (str, os.PathLike)):
         _write_archive(path_or_file, text, params, pytorch_variables)
         return None
