@@ -4,7 +4,7 @@
 them to a Dask cluster through joblib's Dask backend (``pip install "dask[distributed]"``), so the same command
 runs on a laptop or a cluster. Every job is a call ``function(**kwargs)`` of a module-level function; each worker
 uses one BLAS and torch thread (the jobs are the parallelism). What a job caches (a finished seed) is its own
-business: :func:`cached_seeds` tells which jobs are already done.
+business: :func:`sb3_xdomain.experiments.cli.run_cached_seeds` runs only the seeds not cached yet.
 """
 
 from __future__ import annotations
@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import os
-import pathlib
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
@@ -178,14 +177,3 @@ def _collect(results: list[Any], index: int, result: Any, units: Sequence[int], 
     note = on_result(result) if on_result is not None else None
     if note:
         bar.set_postfix_str(note)
-
-
-def cached_seeds(paths: dict[Any, pathlib.Path], is_valid: Callable[[pathlib.Path], bool]) -> set[Any]:
-    """
-    The keys whose cache file exists and is valid (e.g. was written with the current configuration's fingerprint):
-    the jobs a resumed run skips.
-
-    :param paths: Job key → its cache file.
-    :param is_valid: Whether a cache file can be reused.
-    """
-    return {key for key, path in paths.items() if path.exists() and is_valid(path)}
