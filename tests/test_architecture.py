@@ -128,7 +128,7 @@ def test_modules_and_functions_are_small():
 def test_the_checks_see_the_package():
     # The tests above would pass vacuously on an empty graph.
     assert "sb3_xdomain.cdpgella.cdpgella" in GRAPH
-    assert "sb3_xdomain.knowledge.base" in GRAPH["sb3_xdomain.cdpgella.cdpgella"] or any(
+    assert "sb3_xdomain.knowledge.knowledge_base" in GRAPH["sb3_xdomain.cdpgella.cdpgella"] or any(
         t.startswith("sb3_xdomain.knowledge") for t in GRAPH["sb3_xdomain.cdpgella.cdpgella"]
     )
     assert _layer("sb3_xdomain.experiments.protocol") > _layer("sb3_xdomain.cdpgella.cdpgella")

@@ -167,7 +167,7 @@ def test_failed_save_leaves_previous_file_whole(tmp_path, monkeypatch):
     def broken(*args, **kwargs):
         raise OSError("disk full")
 
-    monkeypatch.setattr("sb3_xdomain.common.serialization._write_archive", broken)
+    monkeypatch.setattr("sb3_xdomain.cdpgella.persistence.serialization._write_archive", broken)
     with pytest.raises(OSError, match="disk full"):
         model.save(path)
     assert path.read_bytes() == before

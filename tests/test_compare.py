@@ -5,7 +5,7 @@ import json
 
 import pytest
 
-from sb3_xdomain.experiments import compare
+from sb3_xdomain.experiments import compare, compare_tables
 
 TINY = ["--seeds", "1", "--jobs", "1", "--max-steps", "64", "--domains", "SM", "HC", "--n-trajectories", "4"]
 
@@ -18,13 +18,13 @@ def read_csv(path):
 
 def test_value_at_and_steps_to_reach():
     history = [[0, -10.0, -12.0], [100, -5.0, -6.0], [200, -7.0, -4.0]]
-    assert compare.value_at(history, 150) == -5.0  # the last evaluation at or before the budget
-    assert compare.value_at(history, 150, column=2) == -6.0
-    assert compare.value_at(history, 200) == -7.0
-    assert compare.steps_to_reach(history, -6.0, limit=1000) == 100
-    assert compare.steps_to_reach(history, -4.5, limit=1000, column=2) == 200
-    assert compare.steps_to_reach(history, -4.5, limit=150, column=2) == float("inf")
-    assert compare.steps_to_reach(history, 0.0, limit=1000) == float("inf")
+    assert compare_tables.value_at(history, 150) == -5.0  # the last evaluation at or before the budget
+    assert compare_tables.value_at(history, 150, column=2) == -6.0
+    assert compare_tables.value_at(history, 200) == -7.0
+    assert compare_tables.steps_to_reach(history, -6.0, limit=1000) == 100
+    assert compare_tables.steps_to_reach(history, -4.5, limit=1000, column=2) == 200
+    assert compare_tables.steps_to_reach(history, -4.5, limit=150, column=2) == float("inf")
+    assert compare_tables.steps_to_reach(history, 0.0, limit=1000) == float("inf")
 
 
 def test_compare_end_to_end_and_cache(tmp_path, capsys):

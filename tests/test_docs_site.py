@@ -44,7 +44,8 @@ def test_docs_site_builds_strict_with_the_api_reference(tmp_path):
     api = (site / "api" / "index.html").read_text(encoding="utf-8")
     # The reference is rendered from the docstrings: classes under their import names (sb3_xdomain.envs lives in
     # the top-level envs/ folder), with their `:param x:` fields as a parameter table.
-    for name in ("sb3_xdomain.CrossDomainPGELLA", "sb3_xdomain.MultiDomainTaskStream", "sb3_xdomain.learners.ARS",
+    for name in ("sb3_xdomain.CrossDomainPGELLA", "sb3_xdomain.MultiDomainTaskStream",
+                 "sb3_xdomain.learners.RandomSearchLearner",
                  "sb3_xdomain.knowledge.KnowledgeBase", "sb3_xdomain.envs.CartPoleEnv"):
         assert f'id="{name}"' in api, name
     assert "knowledge_base_kwargs" in api and "Parameters" in api

@@ -17,8 +17,8 @@ import pytest
 import torch as th
 
 from sb3_xdomain import CrossDomainPGELLA, make_suite_stream
-from sb3_xdomain.cdpgella.state_dicts import META_KEY
-from sb3_xdomain.common.serialization import CorruptModelFileError
+from sb3_xdomain.cdpgella.persistence.serialization import CorruptModelFileError
+from sb3_xdomain.cdpgella.persistence.state_dicts import META_KEY
 
 MB = 2**20
 SLACK = 100 * MB  # the figure: peak RSS <= 2 x the declared arrays + 100 MB
@@ -134,7 +134,7 @@ def test_the_peak_rss_of_loading_a_crafted_file_is_bounded_by_what_it_declares(s
                                            (b"[" + b"0," * 2**19 + b"0]", "JSON values"),
                                            (b'{"a": ', "not JSON")])
 def test_json_is_parsed_with_a_depth_and_a_value_bound(text, problem):
-    from sb3_xdomain.common.serialization import parse_json
+    from sb3_xdomain.cdpgella.persistence.serialization import parse_json
 
     with pytest.raises(ValueError, match=problem):
         parse_json(text, "the text")
@@ -162,7 +162,7 @@ def test_a_tensor_entry_that_declares_more_than_its_records_is_refused(saved, tm
 def test_save_refuses_a_data_entry_that_load_would_refuse(tmp_path, monkeypatch, bound):
     # A file this package writes must be one it can read: a model whose task records outgrow the load bounds fails
     # at save, with the previous file kept, not at a later load.
-    from sb3_xdomain.common import serialization
+    from sb3_xdomain.cdpgella.persistence import serialization
 
     model = CrossDomainPGELLA("LinearGaussianPolicy", stream(), n_trajectories=4, seed=0)
     model.learn(2 * 4 * 10)

@@ -36,7 +36,7 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 import sb3_xdomain
 from sb3_xdomain import PG, PGELLA, CrossDomainPGELLA, make_suite_stream
 from sb3_xdomain.knowledge import KnowledgeBase, LifelongKnowledge, encoding, statistics, update_rules
-from sb3_xdomain.knowledge import base as kb_module
+from sb3_xdomain.knowledge import knowledge_base as kb_module
 from sb3_xdomain.knowledge.lifelong import to_numpy_state, to_torch_state
 from sb3_xdomain.learners.base import PolicyGradientResult
 

@@ -18,8 +18,7 @@ from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.utils import LinearSchedule
 
 from sb3_xdomain import PG, PGELLA, CrossDomainPGELLA, make_suite_stream
-from sb3_xdomain.cdpgella.lifelong import LifelongAlgorithm
-from sb3_xdomain.common.serialization import CorruptModelFileError
+from sb3_xdomain.cdpgella.persistence.serialization import CorruptModelFileError
 
 N, HORIZON = 4, 10
 ROUND = N * HORIZON
@@ -75,7 +74,7 @@ def _no_simulator(*args: Any, **kwargs: Any) -> None:
 
 FAILURES_AFTER_THE_ROUND = {
     "logger-dump": (Logger, "dump", _full_disk, OSError),
-    "zero-policy-return": (LifelongAlgorithm, "_zero_policy_return", _no_simulator, InjectedFailure),
+    "zero-policy-return": (CrossDomainPGELLA, "_zero_policy_return", _no_simulator, InjectedFailure),
 }
 
 
@@ -180,7 +179,7 @@ def test_a_policy_kwargs_string_in_a_yml_is_read_as_data_only(tmp_path, monkeypa
 
 
 def test_a_killed_checkpoint_saves_temporary_goes_at_the_next_save_into_the_folder(saved_file, tmp_path):
-    from sb3_xdomain.common import serialization
+    from sb3_xdomain.cdpgella.persistence import serialization
 
     model = CrossDomainPGELLA.load(saved_file, env=stream())
     # What kill -9 during CheckpointCallback's save of step 400 leaves; the next checkpoint has another name.
@@ -339,7 +338,7 @@ def _rewrite_deflated(source: pathlib.Path, target: pathlib.Path, replaced: dict
 
 
 def test_a_data_entry_over_its_bound_is_refused_before_it_is_inflated(saved_file, tmp_path, monkeypatch):
-    from sb3_xdomain.common import serialization
+    from sb3_xdomain.cdpgella.persistence import serialization
 
     monkeypatch.setattr(serialization, "MAX_DATA_BYTES", 2**20)
     with zipfile.ZipFile(saved_file) as archive:
@@ -351,7 +350,7 @@ def test_a_data_entry_over_its_bound_is_refused_before_it_is_inflated(saved_file
 
 
 def test_a_deflate_bomb_in_a_tensor_entry_is_refused_before_it_is_inflated(saved_file, tmp_path, monkeypatch):
-    from sb3_xdomain.common import serialization
+    from sb3_xdomain.cdpgella.persistence import serialization
 
     monkeypatch.setattr(serialization, "MAX_PLAIN_ENTRY_BYTES", 2**20)
     crafted = _rewrite_deflated(saved_file, tmp_path / "bomb.zip", {"knowledge.pth": bytes(8 * 2**20)})
@@ -364,7 +363,7 @@ def test_a_knowledge_state_nested_too_deep_is_a_clear_error(saved_file, tmp_path
 
     import torch as th
 
-    from sb3_xdomain.cdpgella.state_dicts import META_KEY
+    from sb3_xdomain.cdpgella.persistence.state_dicts import META_KEY
 
     deep = ("[" * 5000 + "]" * 5000).encode()
     buffer = io.BytesIO()

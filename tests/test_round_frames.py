@@ -41,5 +41,5 @@ def test_the_update_and_the_reencoding_are_few_frames_below_learn(monkeypatch):
     model.learn(8 * model.trajectories_per_round() * 10)
     assert set(stacks) == {"solve", "lasso"}
     for what, frames in stacks.items():
-        assert frames[0] == "cdpgella/lifelong.py:learn", (what, frames)
+        assert frames[0] == "cdpgella/cdpgella.py:learn", (what, frames)
         assert len(frames) <= MAX_FRAMES, (what, frames)

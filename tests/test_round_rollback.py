@@ -17,7 +17,6 @@ from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.utils import LinearSchedule
 
 from sb3_xdomain import PG, PGELLA, CrossDomainPGELLA, make_suite_stream
-from sb3_xdomain.cdpgella.lifelong import LifelongAlgorithm
 
 N, HORIZON = 4, 10
 ROUND = N * HORIZON
@@ -108,17 +107,17 @@ def test_learn_called_again_after_a_transient_failure_continues_as_the_uninterru
         cls, where, uninterrupted, tmp_path):
     model = make_model(cls)
     callback: BaseCallback | None = None
-    patch: Any = mock.patch.object(LifelongAlgorithm, "learn", LifelongAlgorithm.learn)  # nothing patched
+    patch: Any = mock.patch.object(CrossDomainPGELLA, "learn", CrossDomainPGELLA.learn)  # nothing patched
     if where.startswith("on_"):
         callback = FailOnce(where)
     elif where == "logger-dump":  # one dump a round: the FAILING_ROUND-th fails
         patch = mock.patch.object(Logger, "dump", failing_once(Logger.dump, FAILING_ROUND))
     elif where == "zero-policy-return":  # R0 is measured for every round's log
-        patch = mock.patch.object(LifelongAlgorithm, "_zero_policy_return",
-                                  failing_once(LifelongAlgorithm._zero_policy_return, FAILING_ROUND))
+        patch = mock.patch.object(CrossDomainPGELLA, "_zero_policy_return",
+                                  failing_once(CrossDomainPGELLA._zero_policy_return, FAILING_ROUND))
     else:  # a checkpoint taken in on_step, written at the round's end, fails to write
         callback = CheckpointCallback(save_freq=FAILING_ROUND * HORIZON, save_path=str(tmp_path))
-        patch = mock.patch.object(LifelongAlgorithm, "save", failing_once(LifelongAlgorithm.save, 2))
+        patch = mock.patch.object(CrossDomainPGELLA, "save", failing_once(CrossDomainPGELLA.save, 2))
     with patch, pytest.raises((TransientFailure, OSError)):
         model.learn(ROUNDS * ROUND, callback=callback)
     # The failed round left nothing: the model is after round FAILING_ROUND - 1, the stream has not moved on ...

@@ -13,8 +13,8 @@ from conftest import rewrite
 from stable_baselines3.common.base_class import BaseAlgorithm
 
 from sb3_xdomain import PG, PGELLA, CrossDomainPGELLA, make_suite_stream
-from sb3_xdomain.common import serialization
-from sb3_xdomain.common.serialization import PICKLE_KEY, UnsafeModelFileError
+from sb3_xdomain.cdpgella.persistence import serialization
+from sb3_xdomain.cdpgella.persistence.serialization import PICKLE_KEY, UnsafeModelFileError
 
 N, M = 4, 50
 

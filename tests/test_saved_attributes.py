@@ -9,7 +9,7 @@ import pytest
 from conftest import rewrite, set_data_entry
 
 from sb3_xdomain import PG, PGELLA, CrossDomainPGELLA, make_suite_stream
-from sb3_xdomain.common.serialization import CorruptModelFileError, read_model_zip
+from sb3_xdomain.cdpgella.persistence.serialization import CorruptModelFileError, read_model_zip
 
 N, HORIZON = 4, 10
 
@@ -31,7 +31,7 @@ def saved_file(tmp_path_factory) -> pathlib.Path:
                                          (CrossDomainPGELLA, {"start_check": 0.1, "horizon": HORIZON,
                                                               "novel_domain_start": "aligned"})])
 def test_what_save_writes_is_what_load_may_set(cls, kwargs, tmp_path):
-    from sb3_xdomain.cdpgella.persistence import SAVED_ATTRIBUTES
+    from sb3_xdomain.cdpgella.persistence.model import SAVED_ATTRIBUTES
 
     model = cls("LinearGaussianPolicy", stream(), n_trajectories=N, seed=0, **kwargs)
     model.learn(2 * N * HORIZON)

@@ -1,4 +1,4 @@
-"""Pickle-free model files (issue 11): ``sb3_xdomain.common.serialization``."""
+"""Pickle-free model files (issue 11): ``sb3_xdomain.cdpgella.persistence.serialization``."""
 
 from __future__ import annotations
 
@@ -31,8 +31,8 @@ from stable_baselines3.common.save_util import load_from_zip_file
 from stable_baselines3.common.utils import ConstantSchedule, FloatSchedule, LinearSchedule
 
 from sb3_xdomain import CrossDomainPGELLA, LinearGaussianPolicy, make_suite_stream
-from sb3_xdomain.common import serialization
-from sb3_xdomain.common.serialization import (
+from sb3_xdomain.cdpgella.persistence import serialization
+from sb3_xdomain.cdpgella.persistence.serialization import (
     PICKLE_KEY,
     TAG,
     CorruptModelFileError,

@@ -22,8 +22,8 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
 
 from sb3_xdomain import PG, PGELLA, CrossDomainPGELLA, TaskSpaceError, make_suite_stream
+from sb3_xdomain.cdpgella.persistence.state_dicts import StateDictKeyError
 from sb3_xdomain.cdpgella.policies import LinearGaussianPolicy, UnknownTaskError
-from sb3_xdomain.cdpgella.state_dicts import StateDictKeyError
 
 N = 4  # trajectories per round
 

@@ -7,7 +7,7 @@ import pytest
 
 from sb3_xdomain import CrossDomainPGELLA, make_suite_stream
 from sb3_xdomain.cdpgella.callbacks import task_zero_return
-from sb3_xdomain.cdpgella.start_check import START_CHECK_TRAJECTORIES
+from sb3_xdomain.cdpgella.starts import START_CHECK_TRAJECTORIES
 
 N, HORIZON = 10, 50
 

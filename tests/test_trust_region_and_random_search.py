@@ -12,7 +12,7 @@ from sb3_xdomain.common.sampling import make_sampler
 from sb3_xdomain.experiments.learners import first_tasks, run_learner
 from sb3_xdomain.learners import ENAC, Trajectories
 from sb3_xdomain.learners.natural_gradient import TrustRegionNAC, sampling_sigma
-from sb3_xdomain.learners.random_search import ARS, PerturbedTrajectories
+from sb3_xdomain.learners.random_search import PerturbedTrajectories, RandomSearchLearner
 
 N_A, N_X = 2, 3
 
@@ -121,7 +121,7 @@ def test_ars_update_equals_a_hand_computed_one():
     rewards = np.repeat(returns[:, None] / m, m, axis=1)
     obs = np.ones((2 * k, m, N_X))
     batch = PerturbedTrajectories(obs, np.zeros((2 * k, m, N_A)), rewards, directions=directions, noise=0.1)
-    learner = ARS(learning_rate=0.5, noise=0.1, top_fraction=0.5)  # b = ceil(1.5) = 2
+    learner = RandomSearchLearner(learning_rate=0.5, noise=0.1, top_fraction=0.5)  # b = ceil(1.5) = 2
     theta = np.full((N_A, N_X), 0.25)
     result = learner.step(theta, 1.0, batch)
     spread = np.std([-1.0, -2.0, -3.0, -9.0])
@@ -135,7 +135,7 @@ def test_ars_rejects_gaussian_trajectories():
     rng = np.random.default_rng(7)
     theta = rng.standard_normal((N_A, N_X))
     with pytest.raises(ValueError, match="PerturbedTrajectories"):
-        ARS().step(theta, 1.0, random_batch(rng, theta, np.ones(N_A)))
+        RandomSearchLearner().step(theta, 1.0, random_batch(rng, theta, np.ones(N_A)))
 
 
 @pytest.mark.parametrize("paired", [True, False])
@@ -144,7 +144,8 @@ def test_ars_samples_deterministic_perturbations(paired):
     env = spec.make()
     sampler = make_sampler(env, None, False, spec.name)
     theta = np.zeros((1, env.observation_space.shape[0]))
-    batch = ARS(noise=0.1, paired_starts=paired).sample(sampler, theta, 1.0, 10, np.random.default_rng(0))
+    learner = RandomSearchLearner(noise=0.1, paired_starts=paired)
+    batch = learner.sample(sampler, theta, 1.0, 10, np.random.default_rng(0))
     assert isinstance(batch, PerturbedTrajectories) and batch.n_trajectories == 10 and batch.n_directions == 5
     x = batch.observations
     # The actions are the deterministic ones of Θ ± ν δ_k.
@@ -158,7 +159,8 @@ def test_ars_samples_deterministic_perturbations(paired):
 # ------------------------------------------------------------------------------------------------ learning
 @pytest.mark.parametrize(
     "learner",
-    [TrustRegionNAC(max_kl=0.05), TrustRegionNAC(max_kl=0.05, estimator="fisher"), ARS(learning_rate=0.1, noise=0.1)],
+    [TrustRegionNAC(max_kl=0.05), TrustRegionNAC(max_kl=0.05, estimator="fisher"),
+     RandomSearchLearner(learning_rate=0.1, noise=0.1)],
     ids=["trnac-enac", "trnac-fisher", "ars"],
 )
 def test_trust_region_and_random_search_improve_small_tasks(learner):

@@ -9,7 +9,7 @@ import os
 import pytest
 
 from sb3_xdomain import CrossDomainPGELLA, make_suite_stream
-from sb3_xdomain.common import serialization
+from sb3_xdomain.cdpgella.persistence import serialization
 from sb3_xdomain.zoo import ZooConfigError, check_hyperparams
 
 CODE = "__import__('os').system('touch ran') or dict(use_bias=True)"

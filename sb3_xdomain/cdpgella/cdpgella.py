@@ -14,8 +14,10 @@ import gymnasium as gym
 import numpy as np
 import torch as th
 from gymnasium import spaces
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.policies import BasePolicy
-from stable_baselines3.common.type_aliases import GymEnv, Schedule
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import FloatSchedule
 
 from sb3_xdomain.cdpgella.environments import resolve_task_stream
@@ -26,20 +28,19 @@ from sb3_xdomain.cdpgella.hyperparameters import (
     refuse_flat_settings,
     settings_dict,
 )
-from sb3_xdomain.cdpgella.lifelong import LifelongAlgorithm
-from sb3_xdomain.cdpgella.novel_domains import NovelDomainStart, align_novel_task
-from sb3_xdomain.cdpgella.persistence import SAVE_FORMAT_VERSION
+from sb3_xdomain.cdpgella.novel_domains import NovelDomainStart
+from sb3_xdomain.cdpgella.persistence.model import SAVE_FORMAT_VERSION, ModelPersistence
 from sb3_xdomain.cdpgella.policies import LinearGaussianPolicy
-from sb3_xdomain.cdpgella.start_check import checked_start
-from sb3_xdomain.cdpgella.tasks import (
-    bind_to_stream,
-    check_same_task,
-)
+from sb3_xdomain.cdpgella.rollback import RoundRollback
+from sb3_xdomain.cdpgella.round_logs import RoundLogs
+from sb3_xdomain.cdpgella.sb3_interface import SB3Interface
+from sb3_xdomain.cdpgella.starts import TaskStarts
+from sb3_xdomain.cdpgella.task_records import TaskRecords, bind_to_stream, check_same_task
 from sb3_xdomain.common.sampling import TrajectorySampler
 from sb3_xdomain.common.task_stream import Task
 from sb3_xdomain.common.trajectories import Trajectories
 from sb3_xdomain.knowledge import LifelongKnowledge
-from sb3_xdomain.learners import ARS, BASE_LEARNERS, make_base_learner, sampling_sigma
+from sb3_xdomain.learners import BASE_LEARNERS, RandomSearchLearner, make_base_learner, sampling_sigma
 
 SelfCrossDomainPGELLA = TypeVar("SelfCrossDomainPGELLA", bound="CrossDomainPGELLA")
 
@@ -54,7 +55,8 @@ class RoundSample:
 
 
 
-class CrossDomainPGELLA(LifelongAlgorithm):
+class CrossDomainPGELLA(RoundRollback, TaskRecords, TaskStarts, RoundLogs, ModelPersistence, SB3Interface,
+                        BaseAlgorithm):
     """
     Cross-Domain Lifelong Policy Gradient (Cross-Domain PG-ELLA).
     Paper: https://www.ijcai.org/Proceedings/15/Papers/476.pdf (Bou Ammar, Eaton, Luna, Ruvolo, IJCAI 2015)
@@ -264,69 +266,104 @@ class CrossDomainPGELLA(LifelongAlgorithm):
             )
 
     def _draws_pairs(self) -> bool:
-        return issubclass(BASE_LEARNERS[self.base_learner_name], ARS)
+        return issubclass(BASE_LEARNERS[self.base_learner_name], RandomSearchLearner)
 
     def trajectories_per_round(self) -> int:
         """The trajectories a round draws: ``n_trajectories``, or with ARS the 2⌊N/2⌋ of its ⌊N/2⌋ directions."""
         return 2 * (self.n_trajectories // 2) if self._draws_pairs() else self.n_trajectories
 
-    def start_weights(self, task: Task) -> np.ndarray:
-        """
-        The weights a task not learned yet starts from: its ``initial_weights`` if given; else, with
-        ``new_task_start="prior"`` and once its group has a task, the group's prior (the mean θ_t of the group's
-        tasks, through the basis; with a knowledge base's ``descriptor_mode``, the zero-shot policy of the task's
-        descriptor, ``docs/prior.md``); else zeros (the default initial policy of standard PG).
-        """
-        shape = self.policy_shape(task)
-        given = self.initial_weights.get(task.name)
-        if given is not None:
-            if given.shape != shape:
-                raise ValueError(
-                    f"initial_weights[{task.name!r}] has shape {given.shape}; the task's policy has shape {shape} "
-                    "(n_actions, n_features)."
-                )
-            return given.copy()
-        if self.new_task_start == "prior":
-            prior = self.knowledge.prior_theta(task.group, task.descriptor)
-            if prior is not None and prior.shape == shape:
-                return prior
-        novel = self._novel_starts.get(task.group)
-        if novel is not None and novel.weights is not None and novel.weights.shape == shape:
-            return novel.weights.copy()
-        return np.zeros(shape)
-
-    def _excluded_save_params(self) -> list[str]:
-        # An aligned start lives from a new group's alignment to its first round; a loaded model aligns again.
-        return [*super()._excluded_save_params(), "_novel_starts"]
-
-    def prepare_novel_group(self, task: Task) -> NovelDomainStart | None:
-        """
-        With ``novel_domain_start="aligned"``, for a task whose group has no task yet: align the group with the
-        known ones (random-policy trajectories of each, drawn from a generator jumped ahead of the model's, so the
-        round's own samples stay what they would be) and keep the result for :meth:`start_weights` and the group's
-        first Ψ_g. The steps count in ``num_timesteps``. :meth:`sample_round` calls it; ``None`` if nothing to do.
-        """
-        if (self.novel_domain_start != "aligned" or task.group in self.knowledge.groups
-                or task.group in self._novel_starts or task.name in self.initial_weights):
-            return None
-        assert self._rng is not None
-        novel = align_novel_task(self, task, np.random.Generator(self._rng.bit_generator.jumped()))
-        self._novel_starts[task.group] = novel
-        self.num_timesteps += novel.n_steps
-        return novel
-
-    def exploration_weights(self, task: Task) -> np.ndarray:
-        """
-        The weights the round's trajectories are sampled with: :meth:`start_weights` for a new task, then the
-        task's previous α_t (``rollout_from="alpha"``) or its transferred θ_t.
-        """
-        if not self.knowledge.has_task(task.name):
-            return self.start_weights(task)
-        if self.rollout_from == "theta":
-            return self.knowledge.theta(task.name)
-        return self.knowledge.alpha(task.name)
+    def _warn_partial_round(self, total_timesteps: int) -> None:
+        assert self.task_stream is not None
+        # What a round takes, not what n_trajectories says: ARS draws pairs, so an odd N takes N - 1 trajectories.
+        round_steps = self.trajectories_per_round() * self.sampler(self.task_stream.tasks[0]).horizon
+        remaining = total_timesteps - self.num_timesteps
+        if remaining > 0 and remaining % round_steps:
+            rounds = -(-remaining // round_steps)
+            warnings.warn(
+                f"learn() runs whole rounds of {self.trajectories_per_round()} trajectories x horizon = {round_steps} "
+                f"steps: {remaining} steps make {rounds} round(s), {rounds * round_steps} steps.", stacklevel=3
+            )
 
     # ------------------------------------------------------------------ the lifelong round
+    def learn(
+        self: SelfCrossDomainPGELLA,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 1,
+        tb_log_name: str | None = None,
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfCrossDomainPGELLA:
+        """
+        Run lifelong rounds until ``total_timesteps`` environment steps have been taken. A round is
+        ``n_trajectories`` × horizon steps, counted as SB3 counts an on-policy algorithm with ``n_envs =
+        n_trajectories``: callbacks' ``on_step`` is called once per step of the N trajectories (so SB3's
+        ``EvalCallback(eval_freq=...)`` and ``CheckpointCallback(save_freq=...)`` count as with N envs), and the
+        knowledge-base callbacks act at the end of each round. A budget that is not a whole number of rounds is
+        rounded up (with a warning). A round completes or leaves nothing: if any of it raises (the environment, the
+        base learner, the knowledge base, R0, the logging, a callback or its save), the model and the stream's
+        position are as before the round, so that calling ``learn`` again after a transient failure continues as
+        the uninterrupted run would have.
+
+        :param total_timesteps: The total number of environment steps to learn from.
+        :param callback: Callback(s) called every round (after the knowledge-base callbacks).
+        :param log_interval: Rounds between two logger dumps.
+        :param tb_log_name: The name of the run for TensorBoard logging (default: the class name).
+        :param reset_num_timesteps: Whether to reset the current timestep number (used in logging).
+        :param progress_bar: Display a progress bar using tqdm and rich.
+        :return: The trained model.
+        """
+        if self.task_stream is None:
+            raise RuntimeError("This model has no task stream: pass one with set_env() (or at load) before learn().")
+        total_timesteps, callback = self._setup_learn(
+            total_timesteps, callback, reset_num_timesteps, tb_log_name or type(self).__name__, progress_bar
+        )
+        self._warn_partial_round(total_timesteps)
+        callback.on_training_start(locals(), globals())
+        while self.num_timesteps < total_timesteps:
+            # A round completes or leaves nothing: the window covers all of it, from the progress and the stream's
+            # draw (the stream's position is saved with the model, and a learn called again after a transient
+            # failure then continues as the uninterrupted run) to R0, the logging, the callbacks and their saves.
+            progress, stream_state = self._current_progress_remaining, self.task_stream.get_state()
+            before = None
+            try:
+                self._update_current_progress_remaining(self.num_timesteps, total_timesteps)
+                callback.on_rollout_start()
+                task = self.task_stream.next_task()
+                self._take_successes(task)  # episodes run between rounds (evaluations) are not the round's
+                before = self._round_snapshot(task, progress)
+                self._deferred_saves = []  # what callbacks save during the round, written once it is complete
+                keep_going = self._collect_round(task, callback)
+                # The L/Ψ update and the Lasso re-encoding (BasisUpdateCallback, ReencodeCallback), here in learn
+                # itself so that the update's solve is few frames below learn (docs/design.md, "One round").
+                callback.on_rollout_end()
+                self._log_round(self._last_round, log_interval)
+                saves, self._deferred_saves = self._deferred_saves, None
+                for arguments in saves:
+                    self.save(*arguments)
+            except BaseException:
+                self._deferred_saves = None
+                if before is not None:
+                    self._restore_round(before)
+                self._current_progress_remaining = progress
+                self.task_stream.set_state(stream_state)
+                raise
+            if not keep_going:
+                break
+        callback.on_training_end()
+        return self
+
+    def _collect_round(self, task: Task, callback: BaseCallback) -> bool:
+        """
+        The first part of a round of :meth:`learn` on ``task``: sample and record it, then its ``on_step`` calls.
+
+        :return: Whether the callbacks asked to go on.
+        """
+        self._last_round = self.collect_round(task)
+        self._n_updates += 1
+        return self._step_callbacks(callback, task)
+
+
     def sample_round(self, task: Task) -> RoundSample:
         """
         The first half of a round on ``task``: the base learner's rollouts (N trajectories, or ARS's perturbed
@@ -340,7 +377,7 @@ class CrossDomainPGELLA(LifelongAlgorithm):
         self.prepare_novel_group(task)
         weights = self.exploration_weights(task)
         if not self.knowledge.has_task(task.name):
-            weights, check_steps, refused = checked_start(self, task, weights)
+            weights, check_steps, refused = self._checked_start(task, weights)
             self.num_timesteps += check_steps
             self._record("train/start_refused", float(refused))
         # A learner that learns σ (TrustRegionNAC) left the task's own σ in its record; a new task starts from `sigma`.

@@ -21,7 +21,7 @@ import numpy as np
 
 from sb3_xdomain.common.signatures import constructor_arguments
 from sb3_xdomain.knowledge import SHARING_MODES, KnowledgeBase
-from sb3_xdomain.knowledge.base import PARAM_NAMES
+from sb3_xdomain.knowledge.knowledge_base import PARAM_NAMES
 from sb3_xdomain.learners import BASE_LEARNERS
 
 #: Exploration parameters of a revisited task: its transferred θ_t, or its previous α_t (PG-ELLA's habit).
@@ -42,7 +42,7 @@ DEFAULT_NOVEL_DOMAIN_KWARGS: dict[str, Any] = {"n_trajectories": 50, "horizon": 
 DEFAULT_BASE_LEARNER_KWARGS: dict[str, Any] = {"hessian_weighting": "fisher", "normalize_step": True}
 #: The constructor arguments of release 0.1 that live in ``knowledge_base_kwargs`` or ``base_learner_kwargs`` since
 #: 0.2: a file of 0.1 holds them flat, and loading it sorts them into the two dicts
-#: (``persistence.convert_release_01_settings``, called by ``load``).
+#: (``persistence.model.convert_release_01_settings``, called by ``load``).
 FLAT_SETTINGS_OF_RELEASE_01 = ("n_components", "latent_dim", "mu1", "mu2", "mu3", "update_rule", "learning_rate_L",
                                "learning_rate_psi", "n_gradient_steps", "damping", "psi_init", "gamma",
                                "hessian_weighting", "hessian_ridge", "normalize_step")

@@ -15,7 +15,7 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from stable_baselines3.common.utils import FloatSchedule
 
-from sb3_xdomain.cdpgella.state_dicts import check_keys, escape_key, unescape_key
+from sb3_xdomain.cdpgella.persistence.state_dicts import check_keys, escape_key, unescape_key
 from sb3_xdomain.common.sampling import policy_features
 
 
@@ -311,8 +311,8 @@ class LinearGaussianPolicy(BasePolicy):
     ) -> dict[str, th.Tensor]:
         """
         The table of the learned tasks' policies (``"<task>.weights"``, ``".action_low"``, ``".action_high"``,
-        ``".index"``; the task names escaped by :func:`~sb3_xdomain.cdpgella.state_dicts.escape_key`) and the
-        current σ (``"current_sigma"``).
+        ``".index"``; the task names escaped by
+        :func:`~sb3_xdomain.cdpgella.persistence.state_dicts.escape_key`) and the current σ (``"current_sigma"``).
         """
         out: dict[str, Any] = OrderedDict() if destination is None else destination
         for policy in self._current_table():

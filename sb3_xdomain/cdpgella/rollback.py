@@ -1,6 +1,6 @@
 """What a round changes in a lifelong learner, and how to put it back.
 
-:class:`RoundRollback` is mixed into :class:`~sb3_xdomain.cdpgella.lifelong.LifelongAlgorithm`. ``learn`` takes a
+:class:`RoundRollback` is mixed into :class:`~sb3_xdomain.CrossDomainPGELLA`. ``learn`` takes a
 :meth:`~RoundRollback._round_snapshot` before each round and restores it if anything of the round raises (the round,
 R0, the logging, the callbacks and their saves), so that a round completes or leaves nothing; ``adapt`` (the
 what-if round of :class:`~sb3_xdomain.CrossDomainPGELLA`) restores it after every round it runs.

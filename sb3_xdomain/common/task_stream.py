@@ -20,6 +20,31 @@ class TaskSpaceError(ValueError):
     """A task's observation or action space cannot be learned by a linear-Gaussian policy, or does not fit its group."""
 
 
+#: What to say of a space that is not a Box, and of a Box that is not one-dimensional, by the space's role.
+_SPACE_ADVICE = {
+    "action": (
+        "CrossDomainPGELLA, PGELLA and PG learn linear-Gaussian policies and need a continuous `gymnasium.spaces.Box` "
+        "action space with finite bounds. For discrete actions use an algorithm such as PPO or DQN.",
+        "; flatten it to one dimension.",
+    ),
+    "observation": (
+        "a linear policy needs a flat `gymnasium.spaces.Box` of state features (no Dict, Discrete or Tuple spaces). "
+        "Use `gymnasium.wrappers.FlattenObservation` to flatten a Dict of Boxes.",
+        " (an image?): a linear policy needs a one-dimensional vector of state features. Extract features first "
+        "(e.g. `gymnasium.wrappers.FlattenObservation`).",
+    ),
+}
+
+
+def _check_flat_box(space: spaces.Space, role: str, name: str) -> None:
+    """Raise a :class:`TaskSpaceError` unless ``space`` (the task's ``role`` space) is a one-dimensional Box."""
+    not_a_box, not_flat = _SPACE_ADVICE[role]
+    if not isinstance(space, spaces.Box):
+        raise TaskSpaceError(f"Task {name!r} has the {role} space {space}: {not_a_box}")
+    if len(space.shape) != 1:
+        raise TaskSpaceError(f"Task {name!r} has a {space.shape}-shaped {role} Box{not_flat}")
+
+
 def check_task_spaces(observation_space: spaces.Space, action_space: spaces.Space, name: str) -> None:
     """
     Check that a task can be learned with a linear-Gaussian policy.
@@ -30,33 +55,13 @@ def check_task_spaces(observation_space: spaces.Space, action_space: spaces.Spac
     :raises TaskSpaceError: If the action space is not a bounded continuous ``Box`` or the observation space
         is not a flat ``Box`` (no images, dicts or discrete observations).
     """
-    if not isinstance(action_space, spaces.Box):
-        raise TaskSpaceError(
-            f"Task {name!r} has the action space {action_space}: CrossDomainPGELLA, PGELLA and PG learn "
-            "linear-Gaussian policies and need a continuous `gymnasium.spaces.Box` action space with finite bounds. "
-            "For discrete actions use an algorithm such as PPO or DQN."
-        )
-    if len(action_space.shape) != 1:
-        raise TaskSpaceError(
-            f"Task {name!r} has a {action_space.shape}-shaped action Box; flatten it to one dimension."
-        )
+    _check_flat_box(action_space, "action", name)
     if not (np.all(np.isfinite(action_space.low)) and np.all(np.isfinite(action_space.high))):
         raise TaskSpaceError(
             f"Task {name!r} has an unbounded action space {action_space}: give the Box finite `low` and `high` "
             "(e.g. with `gymnasium.wrappers.ClipAction` over a bounded Box)."
         )
-    if not isinstance(observation_space, spaces.Box):
-        raise TaskSpaceError(
-            f"Task {name!r} has the observation space {observation_space}: a linear policy needs a flat "
-            "`gymnasium.spaces.Box` of state features (no Dict, Discrete or Tuple spaces). "
-            "Use `gymnasium.wrappers.FlattenObservation` to flatten a Dict of Boxes."
-        )
-    if len(observation_space.shape) != 1:
-        raise TaskSpaceError(
-            f"Task {name!r} has a {observation_space.shape}-shaped observation Box (an image?): a linear policy "
-            "needs a one-dimensional vector of state features. Extract features first "
-            "(e.g. `gymnasium.wrappers.FlattenObservation`)."
-        )
+    _check_flat_box(observation_space, "observation", name)
 
 
 @dataclass

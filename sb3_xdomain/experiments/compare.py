@@ -63,31 +63,22 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_xdomain.cdpgella.callbacks import StopTrainingWhenAllTasksSeen
 from sb3_xdomain.experiments.cli import add_seed_arguments, start_command
-from sb3_xdomain.experiments.compare_tables import (  # noqa: F401 (part of this module's API)
+from sb3_xdomain.experiments.compare_tables import (
     BASELINES,
     CACHE_VERSION,
     CEILING,
-    COMPARE_HEADER,
     DEFAULT_METHODS,
     EVAL_SEED,
-    HISTORY_HEADER,
     LIFELONG,
     METHODS,
     MODES,
     N_EVAL,
     NOISE_SEED,
     PACKAGES,
-    PAIRED_HEADER,
     PGELLA,
-    REFERENCES,
-    STEPS_HEADER,
     TUNED,
     ZERO,
     Comparison,
-    steps_to_reach,
-    summary_markdown,
-    summary_rows,
-    value_at,
     write_outputs,
 )
 from sb3_xdomain.experiments.config import (

@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 import torch as th
 
-from sb3_xdomain.knowledge.base import KnowledgeBase
+from sb3_xdomain.knowledge.knowledge_base import KnowledgeBase
 from sb3_xdomain.learners.base import PolicyGradientResult
 
 SHARING_MODES = ("cross_domain", "per_domain", "none")

@@ -103,7 +103,7 @@ class GroupStatistics:
 
 class KnowledgeState(Protocol):
     """What the update rules, the checks and the persistence functions read of a knowledge base (its parameters
-    and learned attributes, see :class:`~sb3_xdomain.knowledge.base.KnowledgeBase`)."""
+    and learned attributes, see :class:`~sb3_xdomain.knowledge.knowledge_base.KnowledgeBase`)."""
 
     n_components: int
     latent_dim: int | None

@@ -14,14 +14,14 @@ from sb3_xdomain.learners.base import HESSIAN_WEIGHTINGS, BaseLearner, PolicyGra
 from sb3_xdomain.learners.gradient import ENAC, Reinforce
 from sb3_xdomain.learners.model_based import ModelBasedLearner
 from sb3_xdomain.learners.natural_gradient import TrustRegionNAC, sampling_sigma
-from sb3_xdomain.learners.random_search import ARS, PerturbedTrajectories
+from sb3_xdomain.learners.random_search import PerturbedTrajectories, RandomSearchLearner
 
 #: Learner name (the algorithm's ``base_learner``) → class.
 BASE_LEARNERS: dict[str, type[BaseLearner]] = {
     "enac": ENAC,
     "reinforce": Reinforce,
     "trnac": TrustRegionNAC,
-    "ars": ARS,
+    "ars": RandomSearchLearner,
     "model": ModelBasedLearner,
 }
 
@@ -60,7 +60,6 @@ def make_base_learner(name: str, **kwargs: Any) -> BaseLearner:
 
 
 __all__ = [
-    "ARS",
     "BASE_LEARNERS",
     "ENAC",
     "HESSIAN_WEIGHTINGS",
@@ -68,6 +67,7 @@ __all__ = [
     "ModelBasedLearner",
     "PerturbedTrajectories",
     "PolicyGradientResult",
+    "RandomSearchLearner",
     "Reinforce",
     "Trajectories",
     "TrustRegionNAC",

@@ -29,13 +29,7 @@ class ENAC(BaseLearner):
         self.rcond = rcond
 
     def gradient(self, theta: np.ndarray, sigma: float, trajectories: Trajectories) -> np.ndarray:
-        """The natural gradient ``w`` of the regression ``R_i ≈ ψ_iᵀ w + J``.
-
-        :param theta: ``(n_a, n_x)`` the parameters that sampled the actions
-        :param sigma: the exploration standard deviation σ
-        :param trajectories: the batch
-        :return: ``(d_g,)``
-        """
+        """The natural gradient ``w`` of ``R_i ≈ ψ_iᵀ w + J`` (arguments: :meth:`BaseLearner.gradient`)."""
         psi = self.scores(theta, sigma, trajectories)
         returns = trajectories.discounted_returns(self.gamma)
         design = np.hstack([psi, np.ones((psi.shape[0], 1))])
@@ -63,13 +57,7 @@ class Reinforce(BaseLearner):
     """
 
     def gradient(self, theta: np.ndarray, sigma: float, trajectories: Trajectories) -> np.ndarray:
-        """The REINFORCE gradient with the optimal baseline.
-
-        :param theta: ``(n_a, n_x)`` the parameters that sampled the actions
-        :param sigma: the exploration standard deviation σ
-        :param trajectories: the batch
-        :return: ``(d_g,)``
-        """
+        """The REINFORCE gradient with the optimal baseline (arguments: :meth:`BaseLearner.gradient`)."""
         psi = self.scores(theta, sigma, trajectories)
         returns = trajectories.discounted_returns(self.gamma)
         psi_sq = psi**2

@@ -10,16 +10,16 @@ and step
 with ``σ_R`` the standard deviation of the ``2b`` returns used. ``K = N / 2`` keeps the round's ``N``
 trajectories (the same environment steps as eNAC's round).
 
-**Γ_t.** The paper's Γ_t (§5.2) is the Hessian of the reward-weighted log-likelihood bound of the
-*linear-Gaussian* policy, ``mean_i w(τ_i) Σ_m (I ⊗ x_m x_mᵀ) / σ²``; it does not depend on the actions, only on
-the visited states, the trajectory weights and σ. ARS's rollouts are deterministic, so there is no σ of the
-sampling; we use the same expression on the states the perturbed rollouts visited with ``σ_ref`` = **the task's
-exploration σ** (the algorithm's ``sigma``, the σ passed to :meth:`ARS.step`). Γ_t is then exactly the Hessian an
-eNAC round of that task would report for the same states and returns, so its scale relative to the other tasks'
-Γ (which weighs the tasks against each other in the knowledge base, eq. 5) is the one of the default learner and
-does not depend on ARS's ν. The alternative ``σ_ref = ν · RMS(x)`` (the action spread of the perturbations)
-would make Γ_t ∝ E[xxᵀ]/E[xᵀx], roughly scale-free, i.e. a task's weight in eq. 5 would no longer grow with the
-magnitude of its states, which changes the knowledge-base objective whenever ν changes.
+**Γ_t.** The paper's Γ_t (§5.2) is the Hessian of the reward-weighted log-likelihood bound of the *linear-Gaussian*
+policy, ``mean_i w(τ_i) Σ_m (I ⊗ x_m x_mᵀ) / σ²``; it does not depend on the actions, only on the visited states,
+the trajectory weights and σ. ARS's rollouts are deterministic, so there is no σ of the sampling; we use the same
+expression on the states the perturbed rollouts visited with ``σ_ref`` = **the task's exploration σ** (the
+algorithm's ``sigma``, the σ passed to :meth:`RandomSearchLearner.step`). Γ_t is then exactly the Hessian an eNAC
+round of that task would report for the same states and returns, so its scale relative to the other tasks' Γ (which
+weighs the tasks against each other in the knowledge base, eq. 5) is the one of the default learner and does not
+depend on ARS's ν. The alternative ``σ_ref = ν · RMS(x)`` (the action spread of the perturbations) would make Γ_t ∝
+E[xxᵀ]/E[xᵀx], roughly scale-free, i.e. a task's weight in eq. 5 would no longer grow with the magnitude of its
+states, which changes the knowledge-base objective whenever ν changes.
 """
 
 from __future__ import annotations
@@ -66,7 +66,7 @@ def _concatenate(batches: list[Trajectories]) -> tuple[np.ndarray, np.ndarray, n
     return observations, actions, rewards, mask
 
 
-class ARS(BaseLearner):
+class RandomSearchLearner(BaseLearner):
     """Augmented Random Search V1-t (Mania et al. 2018), one search update per round around θ.
 
     Paper: https://arxiv.org/abs/1803.07055 (Mania, Guy, Recht, "Simple random search provides a competitive

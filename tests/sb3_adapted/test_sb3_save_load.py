@@ -19,7 +19,7 @@ from stable_baselines3.common.utils import ConstantSchedule, FloatSchedule, get_
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_xdomain import TaskSpaceError
-from sb3_xdomain.common.serialization import SerializationError
+from sb3_xdomain.cdpgella.persistence.serialization import SerializationError
 
 pytestmark = pytest.mark.sb3_adapted  # left out of the default run (pyproject.toml)
 

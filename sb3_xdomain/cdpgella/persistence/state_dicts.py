@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 import torch as th
 
-from sb3_xdomain.common.serialization import parse_json
+from sb3_xdomain.cdpgella.persistence.serialization import parse_json
 
 #: The key of the JSON skeleton of a flattened state.
 META_KEY = "meta"

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -125,7 +126,7 @@ class TaskRecords:
     """
     The learned tasks of a lifelong learner, as methods over its records (``_task_info``) and its knowledge: their
     names, groups and σ, and the :class:`~sb3_xdomain.cdpgella.policies.TaskPolicy` each acts with. Mixed into
-    :class:`~sb3_xdomain.cdpgella.lifelong.LifelongAlgorithm`; not used on its own.
+    :class:`~sb3_xdomain.CrossDomainPGELLA`; not used on its own.
     """
 
     _task_info: dict[str, dict[str, Any]]
@@ -134,10 +135,7 @@ class TaskRecords:
     task_stream: MultiDomainTaskStream | None
     action_space: Any
     observation_space: Any
-
-    def start_weights(self, task: Task) -> np.ndarray:
-        """The weights a task not learned yet starts from (the algorithm's)."""
-        raise NotImplementedError
+    start_weights: Callable[[Task], np.ndarray]  # the weights a task not learned yet starts from (TaskStarts)
 
     @property
     def tasks(self) -> list[str]:

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from sb3_xdomain.knowledge import persistence
+from sb3_xdomain.knowledge import state as knowledge_state
 from sb3_xdomain.knowledge.descriptors import (
     DescriptorDictionary,
     checked_descriptor,
@@ -524,7 +524,7 @@ class KnowledgeBase(EstimatorParams):
         """Everything needed to restore this knowledge base exactly, as plain containers and copied arrays: the
         parameters, ``L``, every ``Ψ_g``, each task's ``α, Γ, s``, group and descriptor, the statistics, the
         generator state."""
-        return persistence.state_dict(self)
+        return knowledge_state.state_dict(self)
 
     def load_state_dict(self, state: dict[str, Any], strict: bool = True) -> KnowledgeBase:
         """Restore a :meth:`state_dict`: the parameters and the learned state (replacing both).
@@ -535,22 +535,22 @@ class KnowledgeBase(EstimatorParams):
         :return: self
         :raises ValueError: for an inconsistent state; this knowledge base is then unchanged
         """
-        params = persistence.checked_params(state, strict, PARAM_NAMES)
+        params = knowledge_state.checked_params(state, strict, PARAM_NAMES)
         new = KnowledgeBase(**params)
         check_params(new)
         if set(state) - {"version", "params"}:
-            persistence.load_learned(new, state, strict)
+            knowledge_state.load_learned(new, state, strict)
         self.__dict__.clear()
         self.__dict__.update(new.__dict__)
         return self
 
     def snapshot(self) -> dict[str, Any]:
         """The learned state as it is now, cheaply, to :meth:`restore` if a later step of a round fails."""
-        return persistence.snapshot(self, _LEARNED)
+        return knowledge_state.snapshot(self, _LEARNED)
 
     def restore(self, snapshot: dict[str, Any]) -> None:
         """Return to a :meth:`snapshot` (an empty one: no learned state)."""
-        persistence.restore(self, snapshot, _LEARNED)
+        knowledge_state.restore(self, snapshot, _LEARNED)
 
     def copy(self) -> KnowledgeBase:
         """A deep copy (e.g. a snapshot to roll back to)."""

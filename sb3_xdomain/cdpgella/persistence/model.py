@@ -2,8 +2,8 @@
 
 SB3's ``save`` stores every attribute it cannot write as JSON as a cloudpickle (``":serialized:"``) in the zip's
 ``data`` entry, and its ``load`` unpickles them: a model file can run code. Here every saved attribute is JSON, a
-numpy array, an RNG state, a space or a schedule by value (:mod:`sb3_xdomain.common.serialization`), and the
-tensors are read with ``torch.load(weights_only=True)``. ``load`` refuses a file whose data holds a
+numpy array, an RNG state, a space or a schedule by value (:mod:`~sb3_xdomain.cdpgella.persistence.serialization`),
+and the tensors are read with ``torch.load(weights_only=True)``. ``load`` refuses a file whose data holds a
 pickled entry (files of release 0.1, or of another SB3 algorithm) unless the caller passes
 ``allow_pickle_code_execution=True``; such a file, loaded once that way and saved again, is converted (the flat
 settings of 0.1 sorted into ``knowledge_base_kwargs`` and ``base_learner_kwargs``, :func:`convert_release_01_settings`).
@@ -11,23 +11,23 @@ settings of 0.1 sorted into ``knowledge_base_kwargs`` and ``base_learner_kwargs`
 The loaded model is checked like a new one (every setting, then the knowledge against its statistics): an edited
 or damaged file raises a ``ValueError`` that says what is wrong, never SB3's ``KeyError: 'policy.optimizer'``.
 
-:class:`ModelPersistence`, mixed into :class:`~sb3_xdomain.cdpgella.lifelong.LifelongAlgorithm` before SB3's
+:class:`ModelPersistence`, mixed into :class:`~sb3_xdomain.CrossDomainPGELLA` before SB3's
 ``BaseAlgorithm``, holds the four methods that carry a model's state, as SB3's ``BaseAlgorithm`` holds them:
 ``save``, ``load``, and ``get_parameters``/``set_parameters``, which map each object to a state dict of tensors:
 
 - ``"policy"``: the :class:`~sb3_xdomain.cdpgella.policies.LinearGaussianPolicy`'s table of every learned task's Θ_t,
   action bounds and index, and the current σ — what acts, derived from the knowledge;
 - ``"knowledge"``: everything learned (L, every Ψ_g, α_t, Γ_t, s_t, the statistics, the generator state), flattened
-  by :func:`~sb3_xdomain.cdpgella.state_dicts.flatten_state`.
+  by :func:`~sb3_xdomain.cdpgella.persistence.state_dicts.flatten_state`.
 
 ``set_parameters`` checks as SB3 does: an unknown object name is a ``ValueError``; with ``exact_match`` a missing
 object is a ``ValueError`` and a missing or unexpected key inside an object a ``RuntimeError``
-(:class:`~sb3_xdomain.cdpgella.state_dicts.StateDictKeyError`). Two things differ, as the knowledge is not a network
-of fixed shape: the knowledge is replaced whole (its keys are those its own ``"meta"`` entry lists: a missing one
-raises even without ``exact_match``, which only lets unknown keys through), and the policy's table is checked against
-the knowledge, not loaded (the knowledge is what acts). A learned task the model has no record of (parameters of
-another model) gets its record — index and action bounds — from the policy's table. Either everything is loaded or
-nothing changes.
+(:class:`~sb3_xdomain.cdpgella.persistence.state_dicts.StateDictKeyError`). Two things differ, as the knowledge is
+not a network of fixed shape: the knowledge is replaced whole (its keys are those its own ``"meta"`` entry lists: a
+missing one raises even without ``exact_match``, which only lets unknown keys through), and the policy's table is
+checked against the knowledge, not loaded (the knowledge is what acts). A learned task the model has no record of
+(parameters of another model) gets its record — index and action bounds — from the policy's table. Either everything
+is loaded or nothing changes.
 """
 
 from __future__ import annotations
@@ -53,10 +53,7 @@ from sb3_xdomain.cdpgella.hyperparameters import (
     check_settings,
     split_hyperparameters,
 )
-from sb3_xdomain.cdpgella.policies import read_task_table
-from sb3_xdomain.cdpgella.state_dicts import META_KEY, flatten_state, unflatten_state
-from sb3_xdomain.cdpgella.tasks import new_record
-from sb3_xdomain.common.serialization import (
+from sb3_xdomain.cdpgella.persistence.serialization import (
     MAX_DATA_BYTES,
     CorruptModelFileError,
     UnsafeModelFileError,
@@ -65,6 +62,9 @@ from sb3_xdomain.common.serialization import (
     read_model_zip,
     write_model_zip,
 )
+from sb3_xdomain.cdpgella.persistence.state_dicts import META_KEY, flatten_state, unflatten_state
+from sb3_xdomain.cdpgella.policies import read_task_table
+from sb3_xdomain.cdpgella.task_records import new_record
 from sb3_xdomain.learners import BASE_LEARNERS
 
 SelfModelPersistence = TypeVar("SelfModelPersistence", bound="ModelPersistence")
@@ -186,7 +186,7 @@ class ModelPersistence:
     """
     ``get_parameters``/``set_parameters`` and the pickle-free ``save``/``load`` of a lifelong learner (see the module
     docstring), with the two lists SB3's ``save`` reads (``_excluded_save_params``, ``_get_torch_save_params``).
-    Mixed into :class:`~sb3_xdomain.cdpgella.lifelong.LifelongAlgorithm`; not used on its own.
+    Mixed into :class:`~sb3_xdomain.CrossDomainPGELLA`; not used on its own.
     """
 
     policy: Any

@@ -1,4 +1,4 @@
-"""Saving and restoring a :class:`~sb3_xdomain.knowledge.base.KnowledgeBase` as plain containers and arrays.
+"""Saving and restoring a :class:`~sb3_xdomain.knowledge.knowledge_base.KnowledgeBase` as plain containers and arrays.
 
 A state is checked completely before anything is replaced: shapes, finiteness, symmetry of every Γ_t, the
 generator state, and (strict loading) the statistics against the stored tasks, so that a corrupt or edited state
