@@ -92,20 +92,29 @@ def lasso_code(
             warnings.warn(other.message, other.category, stacklevel=2)
     code = np.asarray(lasso.coef_, dtype=np.float64).reshape(-1).copy()
     if any(issubclass(w.category, ConvergenceWarning) for w in caught):
-        try:
-            candidate = _lars_code(X, y, penalty)
-        except Exception:  # LARS only refines coordinate descent's code: it overflows on huge columns, and
-            # LAPACK's own error (scipy's _flapack.error, no ValueError) comes out of its Cholesky updates
-            candidate = np.full(n_components, np.nan)
-
-        def lasso_objective(w: np.ndarray) -> float:
-            with np.errstate(over="ignore", invalid="ignore"):  # inf loses the comparison below
-                return float(np.sum((y - X @ w) ** 2) + mu1 * np.abs(w).sum())
-
-        if np.all(np.isfinite(candidate)) and lasso_objective(candidate) <= lasso_objective(code):
-            code = candidate.copy()
+        code = _refined_code(X, y, mu1, penalty, code)
     if not np.all(np.isfinite(code)):
         raise ValueError("the Lasso returned a non-finite code; Γ or α is badly scaled")
+    return code
+
+
+def _refined_code(X: np.ndarray, y: np.ndarray, mu1: float, penalty: float, code: np.ndarray) -> np.ndarray:
+    """
+    Coordinate descent's ``code`` of ``||y − X s||² + μ1 ||s||₁``, or LARS's where coordinate descent did not
+    converge and LARS's is at least as good on that objective.
+    """
+    try:
+        candidate = _lars_code(X, y, penalty)
+    except Exception:  # LARS only refines coordinate descent's code: it overflows on huge columns, and
+        # LAPACK's own error (scipy's _flapack.error, no ValueError) comes out of its Cholesky updates
+        return code
+
+    def lasso_objective(w: np.ndarray) -> float:
+        with np.errstate(over="ignore", invalid="ignore"):  # inf loses the comparison below
+            return float(np.sum((y - X @ w) ** 2) + mu1 * np.abs(w).sum())
+
+    if np.all(np.isfinite(candidate)) and lasso_objective(candidate) <= lasso_objective(code):
+        return candidate.copy()
     return code
 
 
