@@ -40,7 +40,14 @@ from sb3_xdomain.common.sampling import TrajectorySampler
 from sb3_xdomain.common.task_stream import Task
 from sb3_xdomain.common.trajectories import Trajectories
 from sb3_xdomain.knowledge import LifelongKnowledge
-from sb3_xdomain.learners import BASE_LEARNERS, RandomSearchLearner, make_base_learner, sampling_sigma
+from sb3_xdomain.learners import (
+    BASE_LEARNERS,
+    RandomSearchLearner,
+    accumulate_squares,
+    make_base_learner,
+    root_mean_squares,
+    sampling_sigma,
+)
 
 SelfCrossDomainPGELLA = TypeVar("SelfCrossDomainPGELLA", bound="CrossDomainPGELLA")
 
@@ -224,6 +231,9 @@ class CrossDomainPGELLA(RoundRollback, TaskRecords, TaskStarts, RoundLogs, Model
         self._last_round: dict[str, Any] = {}
         self._last_sample: RoundSample | None = None
         self._novel_starts: dict[str, NovelDomainStart] = {}  # aligned starts of groups with no task yet
+        # Per group, the running second moments of the states its rounds visited (ARS V2's statistics, with
+        # base_learner_kwargs=dict(normalize_states=True)): what scale suits a domain is knowledge kept with it.
+        self._state_moments: dict[str, dict[str, Any]] = {}
         self._quiet_rounds = False
         self._deferred_saves: list[tuple[Any, Any, Any]] | None = None  # saves called during a round of learn
 
@@ -384,6 +394,8 @@ class CrossDomainPGELLA(RoundRollback, TaskRecords, TaskStarts, RoundLogs, Model
         task_sigma = self._task_info.get(task.name, {}).get("sigma")
         sample_sigma = sigma if task_sigma is None else sampling_sigma(task_sigma)
         self.base_learner.sigma_reference = sigma
+        if getattr(self.base_learner, "normalize_states", False):
+            self.base_learner.state_scale = root_mean_squares(self._state_moments.get(task.group))
         # The learner chooses its rollouts (ARS: perturbed deterministic policies); Γ_t uses `sample_sigma`.
         trajectories = self.base_learner.sample(self.sampler(task), weights, sample_sigma, self.n_trajectories,
                                                 self._rng)
@@ -403,6 +415,10 @@ class CrossDomainPGELLA(RoundRollback, TaskRecords, TaskStarts, RoundLogs, Model
         self.knowledge.observe(task.name, task.group, self.policy_shape(task), result, task.descriptor,
                                None if novel is None else novel.psi)
         self._novel_starts.pop(task.group, None)  # the group has a task now: its prior takes over
+        if getattr(self.base_learner, "normalize_states", False):  # replaced, not changed: the rollback keeps it
+            self._state_moments = {**self._state_moments,
+                                   task.group: accumulate_squares(self._state_moments.get(task.group),
+                                                                  sample.trajectories)}
         self._register_task(task)
         if result.sigma is not None:
             self._task_info[task.name]["sigma"] = [float(value) for value in result.sigma]

@@ -31,9 +31,10 @@ class RoundRollback:
 
     #: What a round changes besides the knowledge, the round's task record, R0, σ and the generators (each put back
     #: by :meth:`_restore_round`). Each is small: counters, the pending lists (a group or task once), SB3's bounded
-    #: episode buffers (a round only appends to them) and the last round (replaced, not changed).
+    #: episode buffers (a round only appends to them), the last round and the per-group state moments (replaced, not
+    #: changed).
     _ROUND_STATE = ("_pending_basis_groups", "_pending_reencode", "ep_info_buffer", "ep_success_buffer",
-                    "num_timesteps", "_n_updates", "_last_round", "_last_sample", "_novel_starts")
+                    "num_timesteps", "_n_updates", "_last_round", "_last_sample", "_novel_starts", "_state_moments")
 
     def _round_snapshot(self, task: Task, progress: float) -> dict[str, Any]:
         """

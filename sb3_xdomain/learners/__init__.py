@@ -14,7 +14,13 @@ from sb3_xdomain.learners.base import HESSIAN_WEIGHTINGS, BaseLearner, PolicyGra
 from sb3_xdomain.learners.gradient import ENAC, Reinforce
 from sb3_xdomain.learners.model_based import ModelBasedLearner
 from sb3_xdomain.learners.natural_gradient import TrustRegionNAC, sampling_sigma
-from sb3_xdomain.learners.random_search import PerturbedTrajectories, RandomSearchLearner
+from sb3_xdomain.learners.random_search import (
+    PerturbedTrajectories,
+    RandomSearchLearner,
+    accumulate_squares,
+    check_state_moments,
+    root_mean_squares,
+)
 
 #: Learner name (the algorithm's ``base_learner``) → class.
 BASE_LEARNERS: dict[str, type[BaseLearner]] = {
@@ -71,7 +77,10 @@ __all__ = [
     "Reinforce",
     "Trajectories",
     "TrustRegionNAC",
+    "accumulate_squares",
+    "check_state_moments",
     "make_base_learner",
     "register_base_learner",
+    "root_mean_squares",
     "sampling_sigma",
 ]

@@ -81,11 +81,21 @@ class RandomSearchLearner(BaseLearner):
     features of the benchmark α = ν = 0.3 and b = K/2 are best inside the lifelong algorithm; paired starts tie
     with the paper's independent ones there, so the paper's are the default.
 
+    **State normalisation (ARS V2).** With ``normalize_states`` the search runs in the coordinates
+    ``z = D⁻¹ x``, ``D = diag(s)``, ``s`` each feature's root mean square over the states seen so far (V2's
+    running statistics, without the mean shift, which a linear policy without bias cannot carry): the policy
+    ``u = M z = (M D⁻¹) x`` is perturbed as ``M ± ν δ_k`` and updated as ``M + α/(b σ_R) Σ (r⁺ − r⁻) δ_k``, i.e.
+    ``Θ ± ν δ_k D⁻¹`` and ``Θ + α/(b σ_R) Σ (r⁺ − r⁻) δ_k D⁻¹``: one step length for features whose scales differ
+    a hundredfold (a cart's position and a pole's angular velocity). The scales ``s`` are set by the caller before
+    :meth:`sample` (:attr:`state_scale`; the lifelong algorithm keeps them per group, ``docs/base_learners.md``);
+    until there are any, and for a feature whose scale is below ``1e-8``, the search is V1's.
+
     :param learning_rate: α of the update (ARS), the algorithm's ``learning_rate``; the update is divided by σ_R,
         so α is in units of ``δ`` (of Θ's entries), independent of the reward scale
     :param noise: ν, the scale of the perturbations ``± ν δ_k``
     :param top_fraction: ``b / K``, the fraction of the directions kept (1: ARS V1 without "-t")
     :param paired_starts: start both rollouts of a direction from the same state
+    :param normalize_states: search in the coordinates of the states' scales :attr:`state_scale` (ARS V2, above)
     :param base_settings: the discount and the settings of Γ (see :class:`~sb3_xdomain.learners.BaseLearner`);
         ``normalize_step`` is accepted and unused (the update is already divided by σ_R)
     """
@@ -96,6 +106,7 @@ class RandomSearchLearner(BaseLearner):
         noise: float = 0.3,
         top_fraction: float = 0.5,
         paired_starts: bool = False,
+        normalize_states: bool = False,
         **base_settings: Any,
     ) -> None:
         # The update is already divided by the returns' spread σ_R: a normalised step would undo it.
@@ -103,6 +114,10 @@ class RandomSearchLearner(BaseLearner):
         self.noise = noise
         self.top_fraction = top_fraction
         self.paired_starts = paired_starts
+        self.normalize_states = normalize_states
+        #: ``(n_x,)`` each policy feature's scale ``s`` (root mean square), set by the caller before :meth:`sample`
+        #: when ``normalize_states``; ``None``: no scales yet (V1's search).
+        self.state_scale: np.ndarray | None = None
 
     def _check_params(self) -> None:
         super()._check_params()
@@ -136,6 +151,9 @@ class RandomSearchLearner(BaseLearner):
                 f"ARS needs at least 2 trajectories per round (one direction, two signs), got {n_trajectories}"
             )
         directions = rng.standard_normal((n_directions, *theta.shape))
+        scale = self._feature_scale(theta.shape[1])
+        if scale is not None:  # V2: the directions δ_k D⁻¹ of the normalised search (class docstring)
+            directions = directions / scale
         plus, minus = theta + self.noise * directions, theta - self.noise * directions
         if self.paired_starts:
             # Both signs from one seed: the batched samplers draw row k's start state from the k-th block of the
@@ -147,6 +165,15 @@ class RandomSearchLearner(BaseLearner):
             batches = self._rollouts(sampler, np.concatenate([plus, minus]), rng)
         observations, actions, rewards, mask = _concatenate(batches)
         return PerturbedTrajectories(observations, actions, rewards, mask, directions=directions, noise=self.noise)
+
+    def _feature_scale(self, n_features: int) -> np.ndarray | None:
+        """``s`` of each feature for the directions ``δ_k D⁻¹`` (1 where unusable); ``None``: V1's search."""
+        if not self.normalize_states or self.state_scale is None:
+            return None
+        scale = np.asarray(self.state_scale, dtype=np.float64).reshape(-1)
+        if scale.shape != (n_features,):
+            raise ValueError(f"state_scale has {scale.size} entries; the policy has {n_features} features")
+        return np.where(np.isfinite(scale) & (scale >= 1e-8), scale, 1.0)
 
     @staticmethod
     def _rollouts(sampler: TrajectorySampler, weights: np.ndarray, rng: np.random.Generator) -> list[Trajectories]:
@@ -186,8 +213,9 @@ class RandomSearchLearner(BaseLearner):
         """
         if not isinstance(trajectories, PerturbedTrajectories) or trajectories.directions is None:
             raise ValueError(
-                "ARS learns from the perturbed rollouts of ARS.sample (a PerturbedTrajectories batch), not from "
-                "linear-Gaussian trajectories: sample with learner.sample(sampler, theta, sigma, n, rng)"
+                "ARS learns from the perturbed rollouts of RandomSearchLearner.sample (a PerturbedTrajectories "
+                "batch), not from linear-Gaussian trajectories: sample with learner.sample(sampler, theta, sigma, n, "
+                "rng)"
             )
         return self.search_direction(trajectories)
 
@@ -212,3 +240,51 @@ class RandomSearchLearner(BaseLearner):
             gradient=direction,
             mean_return=float(trajectories.returns.mean()),
         )
+
+
+def accumulate_squares(moments: dict[str, Any] | None, trajectories: Trajectories) -> dict[str, Any]:
+    """
+    The running second moments of the policy features, with a batch's valid steps added (ARS V2's running
+    statistics, without the mean; :class:`RandomSearchLearner`): a new dict, ``moments`` is left as it was.
+
+    :param moments: ``{"count": steps, "sum_squares": [Σ x_j²]}`` so far, or ``None``
+    :param trajectories: the batch
+    :return: the moments with the batch's steps
+    """
+    valid = trajectories.valid.reshape(-1)
+    features = trajectories.observations.reshape(-1, trajectories.observations.shape[-1])[valid]
+    count = int(features.shape[0]) + (0 if moments is None else int(moments["count"]))
+    sums = np.square(features).sum(axis=0)
+    if moments is not None:
+        sums = sums + np.asarray(moments["sum_squares"], dtype=np.float64)
+    return {"count": count, "sum_squares": [float(value) for value in sums]}
+
+
+def root_mean_squares(moments: dict[str, Any] | None) -> np.ndarray | None:
+    """Each feature's root mean square from :func:`accumulate_squares`' moments; ``None`` before any step."""
+    if moments is None or not moments["count"]:
+        return None
+    return np.sqrt(np.asarray(moments["sum_squares"], dtype=np.float64) / moments["count"])
+
+
+def check_state_moments(state_moments: Any) -> None:
+    """
+    Check a model's per-group moments (from a file): a dict of group → ``{"count", "sum_squares"}``, the count a
+    whole number ≥ 0 and the sums finite and ≥ 0.
+
+    :raises ValueError: Naming the group and what is wrong.
+    """
+    if not isinstance(state_moments, dict):
+        raise ValueError(f"_state_moments must be a dict of groups, not {type(state_moments).__name__}")
+    for group, moments in state_moments.items():
+        if not isinstance(moments, dict) or set(moments) != {"count", "sum_squares"}:
+            raise ValueError(f"_state_moments[{group!r}] must be a dict with 'count' and 'sum_squares'")
+        count, sums = moments["count"], moments["sum_squares"]
+        if isinstance(count, bool) or not isinstance(count, int) or count < 0:
+            raise ValueError(f"_state_moments[{group!r}]['count'] must be a whole number >= 0, not {count!r}")
+        values = np.asarray(sums, dtype=object)
+        if (not isinstance(sums, list) or values.ndim != 1
+                or not all(isinstance(v, float | int) and not isinstance(v, bool) for v in sums)
+                or not np.all(np.isfinite(np.asarray(sums, dtype=np.float64)))
+                or np.any(np.asarray(sums, dtype=np.float64) < 0)):
+            raise ValueError(f"_state_moments[{group!r}]['sum_squares'] must be a list of finite numbers >= 0")

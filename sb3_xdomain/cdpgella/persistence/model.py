@@ -65,7 +65,7 @@ from sb3_xdomain.cdpgella.persistence.serialization import (
 from sb3_xdomain.cdpgella.persistence.state_dicts import META_KEY, flatten_state, unflatten_state
 from sb3_xdomain.cdpgella.policies import read_task_table
 from sb3_xdomain.cdpgella.task_records import new_record
-from sb3_xdomain.learners import BASE_LEARNERS
+from sb3_xdomain.learners import BASE_LEARNERS, check_state_moments
 
 SelfModelPersistence = TypeVar("SelfModelPersistence", bound="ModelPersistence")
 
@@ -90,6 +90,7 @@ SAVED_ATTRIBUTES: dict[str, tuple[type, ...]] = {
     "_last_round": (dict, *_NONE), "_n_updates": _INT, "_num_timesteps_at_start": _INT, "_own_task_spaces": (bool,),
     "_pending_basis_groups": (list,), "_pending_reencode": (list,), "_rng": (np.random.Generator, *_NONE),
     "_save_format_version": _INT, "_stats_window_size": _INT, "_stream_state": (dict, *_NONE), "_task_info": (dict,),
+    "_state_moments": (dict,),
     "_total_timesteps": _INT, "_zero_policy_returns": (dict,), "action_noise": _NONE, "action_space": (spaces.Space,),
     "base_learner_kwargs": (dict,), "base_learner_name": (str,), "ep_info_buffer": (deque, *_NONE),
     "ep_success_buffer": (deque, *_NONE), "horizon": (*_INT, *_NONE), "initial_weights": (dict,),
@@ -437,6 +438,7 @@ class ModelPersistence:
         self.__dict__.update(kwargs)
         try:
             check_settings(self, self._stats_window_size)
+            check_state_moments(self._state_moments)
             self._setup_model()  # type: ignore[attr-defined]
             self.set_parameters(params, exact_match=True, device=get_device(device))
         except (ValueError, KeyError, TypeError, RecursionError) as error:  # RecursionError: a state nested too deep
