@@ -132,3 +132,20 @@ def test_the_checks_see_the_package():
         t.startswith("sb3_xdomain.knowledge") for t in GRAPH["sb3_xdomain.cdpgella.cdpgella"]
     )
     assert _layer("sb3_xdomain.experiments.protocol") > _layer("sb3_xdomain.cdpgella.cdpgella")
+
+
+def test_no_free_function_reaches_into_a_model():
+    # What works on a model's private state is a method of the model (or of one of its mixins), not a function that
+    # takes it as an argument (issue 20).
+    reaches = []
+    for name, path in MODULES.items():
+        for node in ast.parse(path.read_text()).body:
+            if not isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+                continue
+            arguments = {arg.arg for arg in [*node.args.posonlyargs, *node.args.args, *node.args.kwonlyargs]}
+            for inner in ast.walk(node):
+                if (isinstance(inner, ast.Attribute) and isinstance(inner.value, ast.Name)
+                        and inner.value.id in arguments & {"model", "algorithm", "agent"}
+                        and inner.attr.startswith("_") and not inner.attr.startswith("__")):
+                    reaches.append(f"{name}.{node.name}: {inner.value.id}.{inner.attr}")
+    assert not reaches, "\n".join(reaches)

@@ -1,6 +1,6 @@
 """
 Tuned baselines: rl-zoo3 hyperparameter files ``hyperparams/<algo>.yml`` keyed by the six domain ids (shipped:
-:data:`TUNED_ALGOS`, ``ars.yml`` and ``ppo.yml``; TRPO, SAC and TD3 are not tuned yet, see ``docs/results.md``), and
+:data:`TUNED_ALGOS`, ``ars.yml``, ``ppo.yml`` and ``trpo.yml``; SAC and TD3 are not tuned, see ``docs/results.md``), and
 the API that builds a model from them as rl-zoo3 would.
 
 Anyone can run a tuned baseline with the zoo (it hands algorithms other than its own straight to rl-zoo3)::
@@ -62,7 +62,7 @@ import sb3_xdomain.envs as xdomain_envs
 from sb3_xdomain.envs import ENV_IDS, make_paper_suite, reference_returns
 
 # The files shipped; FIXED lists every algorithm the commands can tune.
-TUNED_ALGOS = ("ars", "ppo")
+TUNED_ALGOS = ("ars", "ppo", "trpo")
 HYPERPARAMS_PACKAGE = "sb3_xdomain.hyperparams"
 TUNING_SEED = 1000
 N_TRIALS = 16
@@ -102,6 +102,10 @@ NOTES = {
            "machine, about 15 minutes a domain). The ranges were not widened where a best trial sat at a bound (each "
            "domain says which): widening would have given PPO more trials than our own settings got, unless its "
            "16 were split between the two ranges.",
+    "trpo": "Every domain got its 16 trials with rl-zoo3's ranges (release 0.4; about 34 s a trial on the 2-core "
+            "machine with two other jobs running, 55 minutes for the six domains), run from a frozen checkout of "
+            "the package's code. The ranges were not widened where a best trial sat at a bound (each domain says "
+            "which), as for PPO.",
 }
 ACTIVATIONS = {name: getattr(nn, name) for name in ("Tanh", "ReLU", "ELU", "LeakyReLU", "Sigmoid", "Identity")}
 

@@ -29,9 +29,10 @@ TUNED: dict[str, str] = {"ARS-tuned": "ars", "PPO-tuned": "ppo", "SAC-tuned": "s
 CEILING, ZERO = "Ceiling", "Zero"
 REFERENCES: tuple[str, ...] = (CEILING, ZERO)
 METHODS: tuple[str, ...] = (LIFELONG, PGELLA, *TUNED, "ARS", "PPO-MLP", "PPO-linear", *REFERENCES)
-#: The methods run by default: those with a tuned file (``hyperparams/ars.yml``, ``hyperparams/ppo.yml``; the other
-#: tuned methods need their file first, ``docs/results.md``) and the untuned ones a user would try first.
-DEFAULT_METHODS: tuple[str, ...] = (LIFELONG, PGELLA, "ARS-tuned", "PPO-tuned", "ARS", "PPO-MLP", *REFERENCES)
+#: The methods run by default: those with a tuned file (``hyperparams/{ars,ppo,trpo}.yml``; SAC and TD3 need their
+#: file first, ``docs/results.md``) and the untuned ones a user would try first.
+DEFAULT_METHODS: tuple[str, ...] = (LIFELONG, PGELLA, "ARS-tuned", "PPO-tuned", "TRPO-tuned", "ARS", "PPO-MLP",
+                                    *REFERENCES)
 #: How each policy is evaluated: its mean action, and a draw from the policy it explores with.
 MODES: tuple[str, ...] = ("mean_action", "stochastic")
 #: Start states of every evaluation (seed of their generator), and the seed of the stochastic policies' noise.
