@@ -1,9 +1,10 @@
-"""What a round changes in a lifelong learner, and how to put it back.
+"""What a round changes in a lifelong learner, how to put it back, and the what-if round that always does.
 
 :class:`RoundRollback` is mixed into :class:`~sb3_xdomain.CrossDomainPGELLA`. ``learn`` takes a
 :meth:`~RoundRollback._round_snapshot` before each round and restores it if anything of the round raises (the round,
-R0, the logging, the callbacks and their saves), so that a round completes or leaves nothing; ``adapt`` (the
-what-if round of :class:`~sb3_xdomain.CrossDomainPGELLA`) restores it after every round it runs.
+R0, the logging, the callbacks and their saves), so that a round completes or leaves nothing;
+:meth:`~RoundRollback.adapt` (the what-if round: what one more round would learn) runs the round's own code and
+always restores it.
 
 The snapshot costs what the round changes, not what the model has learned: a round changes, adds or drops only its
 own task's record and R0, and the knowledge replaces its arrays instead of changing them in place
@@ -15,6 +16,8 @@ from __future__ import annotations
 
 import copy
 from typing import Any
+
+import numpy as np
 
 from sb3_xdomain.common.task_stream import Task
 
@@ -98,3 +101,50 @@ class RoundRollback:
         self._rng, rng_state = state["rng"]
         self._rng.bit_generator.state = rng_state
         self.knowledge.restore(state["knowledge"])
+
+    def adapt(
+        self, task: Task, n_trajectories: int | None = None, rng: np.random.Generator | int | None = None
+    ) -> np.ndarray:
+        """
+        The policy Θ_t (n_a × n_x) the model would act with on ``task`` after one more lifelong round on it, of
+        ``n_trajectories`` trajectories: sampling from the task's exploration weights, the base-learner step,
+        the L/Ψ update and the re-encoding — the code of :meth:`learn` — without changing the model. A task need
+        not be in the model's stream (a held-out task of a known domain, say).
+
+        :param task: The task (a :class:`~sb3_xdomain.common.task_stream.Task` of any stream).
+        :param n_trajectories: Trajectories of the round (default: the model's); 0: no round, the policy the model
+            acts with now (θ_t of a learned task, :meth:`start_weights` of a new one; for the first task of a new
+            group with ``novel_domain_start="aligned"``, its aligned start, from the alignment's trajectories).
+        :param rng: Generator or seed of the round's start states and noise (default: a fresh one seeded 0).
+        :return: Θ_t after the round.
+        """
+        n = self.n_trajectories if n_trajectories is None else n_trajectories
+        if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 0 or n == 1:
+            raise ValueError(f"n_trajectories must be 0 or an integer >= 2, not {n_trajectories!r}.")
+        if n == 0 and self.knowledge.has_task(task.name):
+            return self.knowledge.theta(task.name).copy()
+        if n == 0 and (self.novel_domain_start != "aligned" or task.group in self.knowledge.groups):
+            return self.start_weights(task)
+        self._warn_odd_pairs(n, "in the what-if round")
+        # The rollback of learn's rounds (it copies what the round changes, not every task's record and the whole
+        # knowledge), taken around the what-if round and always put back.
+        saved = self._round_snapshot(task, self._current_progress_remaining)
+        saved_n = self.n_trajectories
+        try:
+            self._quiet_rounds = True
+            self._rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng or 0)
+            if n == 0:  # a task of a new group: its aligned start (the alignment's trajectories, no round)
+                self.policy.current_sigma = float(self.sigma_schedule(self._current_progress_remaining))
+                self.prepare_novel_group(task)
+                return self.start_weights(task)
+            self.n_trajectories = int(n)
+            self.collect_round(task)
+            self.update_knowledge_basis()
+            self.reencode_pending_tasks()
+            return self.knowledge.theta(task.name).copy()
+        finally:
+            self._restore_round(saved)
+            self.n_trajectories = saved_n
+            if task.name not in self._task_info:
+                self._samplers.pop(task.name, None)  # a task met only here keeps no sampler
+            self._quiet_rounds = False
