@@ -24,6 +24,7 @@ states, which changes the knowledge-base objective whenever ν changes.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -282,9 +283,7 @@ def check_state_moments(state_moments: Any) -> None:
         count, sums = moments["count"], moments["sum_squares"]
         if isinstance(count, bool) or not isinstance(count, int) or count < 0:
             raise ValueError(f"_state_moments[{group!r}]['count'] must be a whole number >= 0, not {count!r}")
-        values = np.asarray(sums, dtype=object)
-        if (not isinstance(sums, list) or values.ndim != 1
+        if (not isinstance(sums, list)
                 or not all(isinstance(v, float | int) and not isinstance(v, bool) for v in sums)
-                or not np.all(np.isfinite(np.asarray(sums, dtype=np.float64)))
-                or np.any(np.asarray(sums, dtype=np.float64) < 0)):
+                or not all(math.isfinite(v) and v >= 0 for v in sums)):
             raise ValueError(f"_state_moments[{group!r}]['sum_squares'] must be a list of finite numbers >= 0")
