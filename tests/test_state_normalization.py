@@ -129,6 +129,7 @@ def test_a_failed_round_leaves_the_moments_as_they_were(monkeypatch):
     ({"SM": {"count": True, "sum_squares": [1.0]}}, "whole number >= 0"),
     ({"SM": {"count": 3, "sum_squares": [1.0, float("nan")]}}, "finite numbers >= 0"),
     ({"SM": {"count": 3, "sum_squares": [-1.0]}}, "finite numbers >= 0"),
+    ({"SM": {"count": 3, "sum_squares": [10**400]}}, "finite numbers >= 0"),
     ({"SM": {"count": 3, "sum_squares": "1.0"}}, "finite numbers >= 0"),
 ])
 def test_bad_moments_from_a_file_are_refused(bad, message):

@@ -268,6 +268,13 @@ def root_mean_squares(moments: dict[str, Any] | None) -> np.ndarray | None:
     return np.sqrt(np.asarray(moments["sum_squares"], dtype=np.float64) / moments["count"])
 
 
+def _finite_and_nonnegative(value: float) -> bool:
+    try:
+        return math.isfinite(value) and value >= 0
+    except OverflowError:  # an integer past float's range (JSON reads one as int)
+        return False
+
+
 def check_state_moments(state_moments: Any) -> None:
     """
     Check a model's per-group moments (from a file): a dict of group → ``{"count", "sum_squares"}``, the count a
@@ -285,5 +292,5 @@ def check_state_moments(state_moments: Any) -> None:
             raise ValueError(f"_state_moments[{group!r}]['count'] must be a whole number >= 0, not {count!r}")
         if (not isinstance(sums, list)
                 or not all(isinstance(v, float | int) and not isinstance(v, bool) for v in sums)
-                or not all(math.isfinite(v) and v >= 0 for v in sums)):
+                or not all(_finite_and_nonnegative(v) for v in sums)):
             raise ValueError(f"_state_moments[{group!r}]['sum_squares'] must be a list of finite numbers >= 0")
