@@ -283,3 +283,62 @@ def test_a_prediction_beyond_the_known_tasks_is_shrunk_onto_their_spread():
     shrunk = within_spread(far, known)
     assert shrunk @ inverse @ shrunk == pytest.approx(radius)
     np.testing.assert_allclose(shrunk / np.linalg.norm(shrunk), far / np.linalg.norm(far))
+
+
+def _random_metrics(rng: np.random.Generator, n: int, d: int, flat: float = 1.0) -> np.ndarray:
+    """``n`` positive definite ``(d, d)`` metrics, each with one direction ``flat`` times as stiff as the others."""
+    metrics = []
+    for _ in range(n):
+        rotation, _ = np.linalg.qr(rng.standard_normal((d, d)))
+        metrics.append(rotation @ np.diag([flat] + [1.0] * (d - 1)) @ rotation.T)
+    return np.array(metrics)
+
+
+@pytest.mark.parametrize("shape", [(10, 5, 3), (4, 3, 6)])
+def test_metric_regression_is_the_leave_one_out_minimiser_of_the_weighted_losses(shape):
+    from sb3_xdomain.knowledge.descriptors import metric_regression
+
+    n, d, m = shape
+    rng = np.random.default_rng(n)
+    standardised, alphas = rng.standard_normal((n, m)), rng.standard_normal((n, d))
+    hessians = _random_metrics(rng, n, d, flat=0.05) * rng.uniform(0.1, 10.0, (n, 1, 1))
+    metrics = np.array([d * h / np.trace(h) for h in hessians])
+    features = np.hstack([np.ones((n, 1)), standardised])
+    penalty = np.kron(np.eye(d), np.diag([0.0] + [1.0] * m))
+
+    def fit(rows, ridge):  # the weighted normal equations written out, one Kronecker block per task
+        normal = sum(np.kron(metrics[i], np.outer(features[i], features[i])) for i in rows)
+        moment = sum(np.kron(metrics[i] @ alphas[i], features[i]) for i in rows)
+        return np.linalg.solve(normal + ridge * penalty, moment).reshape(d, m + 1)
+
+    def loo_misses(ridge):
+        return np.array([alphas[i] - fit([j for j in range(n) if j != i], ridge) @ features[i] for i in range(n)])
+
+    def loo_error(ridge):
+        return sum(miss @ metric @ miss for miss, metric in zip(loo_misses(ridge), metrics, strict=True))
+
+    coefficients, ridge, misses = metric_regression(standardised, alphas, hessians)
+    grid = np.array(RIDGE_GRID) * n
+    assert ridge == pytest.approx(grid[np.argmin([loo_error(r) for r in grid])])
+    np.testing.assert_allclose(coefficients, fit(range(n), ridge), atol=1e-9)
+    np.testing.assert_allclose(misses, loo_misses(ridge), atol=1e-9)
+
+
+def test_the_metric_regression_ignores_what_a_task_return_does_not_pin_down():
+    """Each task's α_t is its affine target plus a large error along the one direction its return hardly depends on
+    (Γ_t small there, a different direction for each task): weighed by Γ_t the regression triangulates the map from
+    the directions that are pinned down, the plain one fits the errors."""
+    rng = np.random.default_rng(0)
+    d, m, n = 4, 2, 12
+    weights, offset = rng.standard_normal((d, m)), rng.standard_normal(d)
+    descriptors = rng.uniform(-1.0, 1.0, (n, m))
+    hessians = _random_metrics(rng, n, d, flat=1e-3)
+    flat = np.array([np.linalg.eigh(h)[1][:, 0] for h in hessians])
+    alphas = descriptors @ weights.T + offset + 3.0 * rng.standard_normal((n, 1)) * flat
+    misses = {"plain": [], "metric": []}
+    for new in rng.uniform(-0.8, 0.8, (20, m)):
+        target = weights @ new + offset
+        misses["plain"].append(np.linalg.norm(descriptor_regression(alphas, descriptors, new) - target))
+        misses["metric"].append(np.linalg.norm(descriptor_regression(alphas, descriptors, new, hessians) - target))
+    assert np.mean(misses["metric"]) < 0.2 * np.mean(misses["plain"])
+    assert np.max(misses["metric"]) < 0.1 * np.linalg.norm(offset)

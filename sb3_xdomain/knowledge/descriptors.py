@@ -157,41 +157,147 @@ def _standardised(descriptors: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.n
 def _ridge(inputs: np.ndarray, targets: np.ndarray) -> tuple[np.ndarray, float, float]:
     """``W`` of ``targets ≈ inputs Wᵀ`` (both centred), its ridge weight chosen by leave-one-out over the rows, and
     its leave-one-out R² (the share of the targets' sum of squares the held-out predictions explain)."""
+    coef, ridge, residuals = _ridge_fit(inputs, targets)
+    if not np.any(targets):
+        return coef, ridge, 0.0
+    return coef, ridge, 1.0 - float(np.sum(residuals**2)) / float(np.sum(targets**2))
+
+
+def _ridge_fit(inputs: np.ndarray, targets: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
+    """``W``, its ridge weight (scikit-learn's ``RidgeCV``, efficient leave-one-out) and the leave-one-out residuals
+    of each row at that weight."""
     grid = np.array(RIDGE_GRID) * inputs.shape[0]
     if not np.any(inputs) or not np.any(targets):
-        return np.zeros((targets.shape[1], inputs.shape[1])), float(grid[-1]), 0.0
+        return np.zeros((targets.shape[1], inputs.shape[1])), float(grid[-1]), targets.copy()
     model = RidgeCV(alphas=grid, fit_intercept=False).fit(inputs, targets)
     coef = np.asarray(model.coef_, dtype=np.float64).reshape(targets.shape[1], inputs.shape[1])
     ridge = float(model.alpha_)
     # Leave-one-out residuals of a ridge fit from its hat matrix H: e_i / (1 − H_ii).
     hat = inputs @ np.linalg.solve(inputs.T @ inputs + ridge * np.eye(inputs.shape[1]), inputs.T)
-    residuals = (targets - hat @ targets) / np.maximum(1.0 - np.diag(hat), 1e-12)[:, None]
-    return coef, ridge, 1.0 - float(np.sum(residuals**2)) / float(np.sum(targets**2))
+    return coef, ridge, (targets - hat @ targets) / np.maximum(1.0 - np.diag(hat), 1e-12)[:, None]
 
 
-def descriptor_regression(alphas: np.ndarray, descriptors: np.ndarray, descriptor: np.ndarray) -> np.ndarray:
+def descriptor_regression(alphas: np.ndarray, descriptors: np.ndarray, descriptor: np.ndarray,
+                          hessians: np.ndarray | None = None) -> np.ndarray:
     """
-    The control without a basis: the ridge regression of the group's α_t on their standardised descriptors (ridge
-    weight by leave-one-out, as in :func:`fit_dictionary`), evaluated at a new task's ``descriptor``; the group's
-    mean α with fewer than :data:`MIN_TASKS` tasks.
+    The regression of the group's α_t on their standardised descriptors, evaluated at a new task's ``descriptor``,
+    its prediction shrunk onto the known tasks' spread (:func:`within_spread`); the group's mean α with fewer than
+    :data:`MIN_TASKS` tasks.
+
+    Without ``hessians``: the ridge regression in which every entry of α counts alike (ridge weight by leave-one-out,
+    as in :func:`fit_dictionary`), the control without a basis. With the tasks' Γ_t: that one or
+    :func:`metric_regression`, which measures each task's miss in its own Γ_t, whichever predicts the group's own
+    tasks better, each left out in turn and its miss measured in its Γ̂_t (its Γ_t scaled to a mean eigenvalue of
+    one); a tie, and groups of :data:`MIN_TASKS` or fewer, keep the plain one.
+    The metric ignores what a task's return leaves free; where the α_t vary with the descriptors in the directions
+    the returns hardly see, it finds no relation and the plain one does (``docs/prior.md``).
 
     :param alphas: ``(n, d_g)`` the tasks' α_t
     :param descriptors: ``(n, m_g)`` their descriptors
     :param descriptor: ``(m_g,)`` the new task's
+    :param hessians: ``(n, d_g, d_g)`` the tasks' Γ_t, or ``None``
     :return: the predicted ``(d_g,)`` parameters
     """
+    if hessians is None or alphas.shape[0] <= MIN_TASKS:
+        return _regression(alphas, descriptors, descriptor, None)
+    metrics = unit_metrics(hessians)
+    misses = np.zeros(2)  # plain, metric
+    for i in range(alphas.shape[0]):
+        keep = np.arange(alphas.shape[0]) != i
+        for route, weights in enumerate((None, hessians[keep])):
+            miss = _regression(alphas[keep], descriptors[keep], descriptors[i], weights) - alphas[i]
+            misses[route] += _summed_norms(miss[None], metrics[i][None])
+    return _regression(alphas, descriptors, descriptor, hessians if misses[1] < misses[0] else None)
+
+
+def _regression(alphas: np.ndarray, descriptors: np.ndarray, descriptor: np.ndarray,
+                hessians: np.ndarray | None) -> np.ndarray:
+    """One route of :func:`descriptor_regression`: the plain ridge regression (``hessians`` ``None``) or
+    :func:`metric_regression`, at ``descriptor``, shrunk onto the known tasks' spread."""
     mean_alpha = alphas.mean(axis=0)
     if alphas.shape[0] < MIN_TASKS:
         return mean_alpha
     mean, scale, standardised = _standardised(descriptors)
-    weights, _, _ = _ridge(standardised, alphas - mean_alpha)
-    deviation = weights @ ((np.asarray(descriptor, dtype=np.float64) - mean) / scale)
-    return mean_alpha + within_spread(deviation, alphas - mean_alpha)
+    new = (np.asarray(descriptor, dtype=np.float64) - mean) / scale
+    if hessians is None:
+        weights, _, _ = _ridge_fit(standardised, alphas - mean_alpha)
+        prediction = mean_alpha + weights @ new
+    else:
+        coefficients, _, _ = metric_regression(standardised, alphas, hessians)
+        prediction = coefficients @ np.concatenate([[1.0], new])
+    return mean_alpha + within_spread(prediction - mean_alpha, alphas - mean_alpha)
 
 
-def _squared_norm(vector: np.ndarray, metric: np.ndarray) -> float:
-    """``vᵀ M v``."""
-    return float(vector @ metric @ vector)
+def unit_metrics(hessians: np.ndarray) -> np.ndarray:
+    """``Γ̂_t = d_g Γ_t / tr Γ_t``: each task's metric scaled to a mean eigenvalue of one."""
+    return np.array([h.shape[0] * h / np.trace(h) for h in hessians])
+
+
+def _summed_norms(vectors: np.ndarray, metrics: np.ndarray) -> float:
+    """``Σ_i v_iᵀ M_i v_i`` (``inf`` if not finite)."""
+    total = float(np.einsum("ij,ijk,ik->", vectors, metrics, vectors))
+    return total if np.isfinite(total) else float("inf")
+
+
+def metric_regression(standardised: np.ndarray, alphas: np.ndarray,
+                      hessians: np.ndarray) -> tuple[np.ndarray, float]:
+    """
+    The affine map ``θ(φ̃) = W [1; φ̃]`` that minimises the tasks' second-order losses,
+
+        Σ_t ||W [1; φ̃_t] − α_t||²_{Γ̂_t} + λ ||W_φ||²_F,   Γ̂_t = d_g Γ_t / tr Γ_t,
+
+    (the intercept is not penalised), with λ chosen among :data:`RIDGE_GRID` (times the number of tasks) by the
+    leave-one-out error measured the same way. Each Γ_t is scaled to a mean eigenvalue of one, so that every task
+    counts alike and only the *shape* of its metric says which directions of its α_t are pinned down by its return
+    and which are nearly free: an α_t entry that a task's return hardly depends on is noise for the regression.
+
+    The leave-one-out residual of task i is exact, from the full fit: with ``U_i = I ⊗ [1; φ̃_i]ᵀ`` and ``A_λ`` the
+    normal matrix, ``α_i − θ_{−i}(φ̃_i) = (I − U_i A_λ⁻¹ U_iᵀ Γ̂_i)⁻¹ (α_i − θ(φ̃_i))`` (Woodbury). The intercept is
+    profiled out (a Schur complement ``S``) and ``S`` eigendecomposed once, so every λ of the grid costs only
+    products with its eigenvalues: the helicopter's 48 gains on 17 descriptor entries take one 816 × 816
+    eigendecomposition, not seventeen inverses.
+
+    :param standardised: ``(n, m_g)`` standardised descriptors
+    :param alphas: ``(n, d_g)`` the tasks' α_t
+    :param hessians: ``(n, d_g, d_g)`` their Γ_t, positive definite
+    :return: ``W`` ``(d_g, m_g + 1)`` (the intercept first), the chosen λ and the leave-one-out residuals
+        ``(n, d_g)`` at that λ
+    """
+    n, d = alphas.shape
+    m = standardised.shape[1]
+    metrics = unit_metrics(hessians)
+    weighted = np.einsum("ijk,ik->ij", metrics, alphas)  # Γ̂_t α_t
+    # Normal equations of vec(W) = [b; vec(W_φ)] (row-major W_φ, (d, m)): blocks of Σ_t Γ̂_t ⊗ f_t f_tᵀ, f = [1; φ̃].
+    n_bb = metrics.sum(axis=0)
+    n_bw = np.einsum("ijk,ib->jkb", metrics, standardised).reshape(d, d * m)
+    n_ww = np.einsum("ijk,iab->jakb", metrics, np.einsum("ia,ib->iab", standardised, standardised)).reshape(
+        d * m, d * m)
+    m_b = weighted.sum(axis=0)
+    m_w = np.einsum("ij,ia->ja", weighted, standardised).reshape(d * m)
+    inverse_bb = np.linalg.inv(n_bb)
+    schur = n_ww - n_bw.T @ inverse_bb @ n_bw
+    eigenvalues, vectors = np.linalg.eigh(0.5 * (schur + schur.T))
+    eigenvalues = np.maximum(eigenvalues, 0.0)
+    projected = vectors.T @ (m_w - n_bw.T @ inverse_bb @ m_b)
+    # U_i A⁻¹ U_iᵀ = N_bb⁻¹ + G_i (S + λ)⁻¹ G_iᵀ with G_i = (I ⊗ φ̃_iᵀ) − N_bb⁻¹ N_bw.
+    rows = np.einsum("jk,ia->ijka", np.eye(d), standardised).reshape(n, d, d * m) - (inverse_bb @ n_bw)[None]
+    rotated = rows @ vectors
+    best: tuple[float, np.ndarray, float, np.ndarray] | None = None
+    for ridge in np.array(RIDGE_GRID) * n:
+        shrink = 1.0 / (eigenvalues + ridge)
+        slopes = vectors @ (shrink * projected)
+        intercept = inverse_bb @ (m_b - n_bw @ slopes)
+        coefficients = np.hstack([intercept[:, None], slopes.reshape(d, m)])
+        residuals = alphas - intercept - standardised @ slopes.reshape(d, m).T
+        blocks = inverse_bb[None] + (rotated * shrink) @ rotated.transpose(0, 2, 1)
+        left_out = np.linalg.solve(np.eye(d)[None] - blocks @ metrics, residuals[:, :, None])[:, :, 0]
+        error = _summed_norms(left_out, metrics)
+        if best is None or error < best[0]:
+            best = (error, coefficients, float(ridge), left_out)
+    assert best is not None
+    if not np.isfinite(best[0]):  # no grid point gave a finite fit: the group's mean, which misses everything
+        return np.hstack([alphas.mean(axis=0)[:, None], np.zeros((d, m))]), float("inf"), np.full((n, d), np.inf)
+    return best[1], best[2], best[3]
 
 
 def checked_descriptor(descriptor: object, task: str, expected_size: int | None) -> np.ndarray:
@@ -244,31 +350,15 @@ def task_descriptor(kb: KnowledgeState, task: str, group: str, descriptor: Any) 
     return checked_descriptor(descriptor, task, size)
 
 
-def zero_shot_theta(kb: KnowledgeState, group: str, descriptor: np.ndarray,
-                    dictionary: DescriptorDictionary) -> np.ndarray:
+def zero_shot_theta(kb: KnowledgeState, group: str, descriptor: np.ndarray) -> np.ndarray:
     """
-    A new task's zero-shot parameters from its descriptor: through the basis, ``B_g E[s | φ]``, or entry by entry,
-    the ridge regression of the group's α_t on the descriptors (:func:`descriptor_regression`), whichever predicts
-    the group's own tasks better when each is left out in turn (the squared error to its α_t in its Γ_t, summed).
-    The basis shares ``k`` components among every domain: enough for one domain's variation, too few for another's,
-    and the group's own tasks say which (``docs/prior.md``). ``dictionary`` is the group's (:func:`group_dictionary`).
+    A new task's zero-shot parameters from its descriptor: the regression of the group's α_t on their descriptors,
+    each task's miss weighed by its Γ_t or not, whichever predicts the group's own tasks better
+    (:func:`descriptor_regression` with the tasks' Γ_t). Not through the basis: ``B_g E[s | φ]`` was the worst of the
+    three starts on every domain of the held-apart seeds, and choosing it by leave-one-out lost more than it won
+    (``docs/prior.md``).
     """
     members = [t for t, g in kb.task_groups_.items() if g == group and t in kb.descriptors_]
-    basis = kb.psi_[group] @ kb.L_
-    alphas = np.array([kb.alphas_[t] for t in members])
-    descriptors = np.array([kb.descriptors_[t] for t in members])
-    codes = np.array([kb.codes_[t] for t in members])
-    errors = np.zeros(2)
-    for i, member in enumerate(members):
-        keep = np.arange(len(members)) != i
-        left_out = fit_dictionary(codes[keep], descriptors[keep], 0.0)
-        code = left_out.zero_shot_code(descriptors[i]) if left_out is not None else codes[keep].mean(axis=0)
-        through_basis = basis @ code
-        entry_wise = descriptor_regression(alphas[keep], descriptors[keep], descriptors[i])
-        # Each miss in the left-out task's own metric Γ_t: ||θ − α_t||²_Γt is the second-order loss of its return
-        # that eq. 5 itself uses, so a gain entry the return hardly depends on counts for little.
-        hessian = kb.hessians_[member]
-        errors += [_squared_norm(through_basis - alphas[i], hessian), _squared_norm(entry_wise - alphas[i], hessian)]
-    if errors[0] <= errors[1]:
-        return basis @ dictionary.zero_shot_code(descriptor)
-    return descriptor_regression(alphas, descriptors, descriptor)
+    return descriptor_regression(np.array([kb.alphas_[t] for t in members]),
+                                 np.array([kb.descriptors_[t] for t in members]), descriptor,
+                                 np.array([kb.hessians_[t] for t in members]))

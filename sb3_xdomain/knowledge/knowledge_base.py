@@ -239,8 +239,7 @@ class KnowledgeBase(EstimatorParams):
         dictionary = None if descriptor is None else self.descriptor_dictionary(group)
         if dictionary is None:
             return self.basis(group) @ code
-        return zero_shot_theta(self, group, checked_descriptor(descriptor, "the new task", dictionary.mean.size),
-                               dictionary)
+        return zero_shot_theta(self, group, checked_descriptor(descriptor, "the new task", dictionary.mean.size))
 
     def descriptor_dictionary(self, group: str, exclude: str | None = None) -> DescriptorDictionary | None:
         """The group's descriptor dictionary fitted to its current codes (leaving ``exclude`` out), or ``None`` with
