@@ -50,9 +50,13 @@ def test_descriptor_linear_family_gets_the_right_zero_shot_policy(seed):
     mean_errors = [np.linalg.norm(kb.prior_theta("g") - t) / np.linalg.norm(t) for t in targets]
     coupled_errors = [np.linalg.norm(coupled.prior_theta("g", phi) - t) / np.linalg.norm(t)
                       for phi, t in zip(new, targets, strict=True)]
+    # The code route, E[s | φ] through the basis (what "coupled" fits D_g with), finds the family too.
+    dictionary = kb.descriptor_dictionary("g")
+    basis_errors = [np.linalg.norm(kb.basis("g") @ dictionary.zero_shot_code(phi) - t) / np.linalg.norm(t)
+                    for phi, t in zip(new, targets, strict=True)]
     # Between the known tasks the start is the target; beyond the most unusual of them it is shrunk back onto its
     # spread (within_spread), which costs a few per cent there and is still far closer than the mean.
-    assert max(np.median(errors), np.median(coupled_errors)) < 0.01
+    assert max(np.median(errors), np.median(coupled_errors), np.median(basis_errors)) < 0.01
     assert np.median(mean_errors) > 0.3
     assert all(e < m for e, m in zip(errors, mean_errors, strict=True))  # on the segment from the mean to the target
     # descriptor_mode="off" stores descriptors but never uses them: the prior is the group's mean, as before.
@@ -94,8 +98,8 @@ def test_uninformative_descriptors_give_the_group_mean_and_coupling_invents_a_re
     # starts near the group's mean. Coupled (TaDeLL's encoding): the codes are pulled towards the descriptors, the
     # next D fits the pull, and through the basis the descriptors then seem to predict the policies: those starts
     # scatter as widely as the tasks themselves (why "zero_shot" is what the held-out experiment uses;
-    # docs/prior.md). The start the knowledge base gives picks, by leave-one-out error on the group's α_t, the
-    # regression that predicts them better, and that catches it.
+    # docs/prior.md). The start the knowledge base gives regresses the α_t themselves, not the codes, and does not
+    # see the pull.
     spreads = {"zero_shot": [], "coupled": [], "coupled, through the basis": []}
     for seed in range(4):
         rng = np.random.default_rng(seed)

@@ -24,12 +24,16 @@ solutions and the Lasso picks one whose policy is far from every task's (on a de
 ``m_g = 3 < k = 4``: 22 times the policy's norm, ``tests/test_descriptors.py``). Here the code is instead the
 conditional mean under the joint Gaussian of (code, descriptor) that the same regression assumes,
 ``E[s | φ] = s̄_g + C_{sφ} C_{φφ}⁻¹ φ̃`` (ridge-regularised): the regression of the codes on the descriptors,
-which never leaves the span of the group's codes. The task's start before any sample is its policy
-``B_g E[s | φ]``, or the entry-wise regression of the group's α_t on the descriptors (:func:`descriptor_regression`)
-where that predicts the group's own tasks better, each left out in turn (:func:`zero_shot_theta`): the ``k``
-components the basis shares among all domains carry one domain's variation and not another's.
+which never leaves the span of the group's codes; it is what ``descriptor_mode="coupled"`` fits ``D_g`` with.
 
-**How far to trust the descriptors.** Both regressions have a ridge weight, chosen among
+**The zero-shot start** is not ``B_g E[s | φ]``, though: the ``k`` components the basis shares among all domains
+carry too little of one domain's variation across tasks, and on held-apart seeds that start was the worst of three
+on every domain (``docs/prior.md``). A new task starts from the regression of its group's α_t on the descriptors
+(:func:`zero_shot_theta`): the plain ridge regression, or :func:`metric_regression`, in which each task's miss counts
+in its own Γ_t (eq. 5's second-order loss of its return, so that an entry of α_t its return leaves free is not taken
+for a relation), whichever predicts the group's own tasks better, each left out in turn.
+
+**How far to trust the descriptors.** Every regression here has a ridge weight, chosen among
 :data:`RIDGE_GRID` (times the number of tasks) by leave-one-out error over the group's tasks (scikit-learn's
 ``RidgeCV``, efficient LOO). A group of a dozen tasks with eight descriptor entries and noisy α_t overfits any
 fixed small ridge (on held-apart suite seeds the bicycle's zero-shot policy then scored −28 000 against −10 for

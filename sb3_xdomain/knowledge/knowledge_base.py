@@ -225,8 +225,9 @@ class KnowledgeBase(EstimatorParams):
     def prior_theta(self, group: str, descriptor: np.ndarray | None = None) -> np.ndarray | None:
         """The group's prior policy ``B_g s̄_g = Ψ_g L s̄_g`` (the mean ``θ_t`` of its tasks), ``None`` if it has
         no task yet. What a new task of the group starts from with ``new_task_start="prior"``. With a descriptor
-        and ``descriptor_mode`` other than ``"off"``, once three of the group's tasks have descriptors:
-        ``B_g E[s | φ]``, the descriptor's zero-shot code (:mod:`~sb3_xdomain.knowledge.descriptors`).
+        and ``descriptor_mode`` other than ``"off"``, once three of the group's tasks have descriptors: the
+        regression of the group's α_t on their descriptors at the new one
+        (:func:`~sb3_xdomain.knowledge.descriptors.zero_shot_theta`).
 
         :param group: the group name
         :param descriptor: the new task's descriptor, or ``None``
