@@ -225,11 +225,11 @@ def _regression(alphas: np.ndarray, descriptors: np.ndarray, descriptor: np.ndar
     new = (np.asarray(descriptor, dtype=np.float64) - mean) / scale
     if hessians is None:
         weights, _, _ = _ridge_fit(standardised, alphas - mean_alpha)
-        prediction = mean_alpha + weights @ new
+        deviation = weights @ new
     else:
         coefficients, _, _ = metric_regression(standardised, alphas, hessians)
-        prediction = coefficients @ np.concatenate([[1.0], new])
-    return mean_alpha + within_spread(prediction - mean_alpha, alphas - mean_alpha)
+        deviation = coefficients @ np.concatenate([[1.0], new]) - mean_alpha
+    return mean_alpha + within_spread(deviation, alphas - mean_alpha)
 
 
 def unit_metrics(hessians: np.ndarray) -> np.ndarray:
