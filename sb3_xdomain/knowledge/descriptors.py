@@ -244,7 +244,7 @@ def _summed_norms(vectors: np.ndarray, metrics: np.ndarray) -> float:
 
 
 def metric_regression(standardised: np.ndarray, alphas: np.ndarray,
-                      hessians: np.ndarray) -> tuple[np.ndarray, float]:
+                      hessians: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
     """
     The affine map ``θ(φ̃) = W [1; φ̃]`` that minimises the tasks' second-order losses,
 
@@ -354,15 +354,22 @@ def task_descriptor(kb: KnowledgeState, task: str, group: str, descriptor: Any) 
     return checked_descriptor(descriptor, task, size)
 
 
-def zero_shot_theta(kb: KnowledgeState, group: str, descriptor: np.ndarray) -> np.ndarray:
+def zero_shot_theta(kb: KnowledgeState, group: str, descriptor: object) -> np.ndarray | None:
     """
     A new task's zero-shot parameters from its descriptor: the regression of the group's α_t on their descriptors,
     each task's miss weighed by its Γ_t or not, whichever predicts the group's own tasks better
     (:func:`descriptor_regression` with the tasks' Γ_t). Not through the basis: ``B_g E[s | φ]`` was the worst of the
     three starts on every domain of the held-apart seeds, and choosing it by leave-one-out lost more than it won
-    (``docs/prior.md``).
+    (``docs/prior.md``). ``None`` with ``descriptor_mode="off"`` or fewer than :data:`MIN_TASKS` described tasks.
+
+    :raises ValueError: a descriptor that is not a finite vector of the group's descriptor size
     """
+    if kb.descriptor_mode == "off" or not kb.is_initialised:
+        return None
     members = [t for t, g in kb.task_groups_.items() if g == group and t in kb.descriptors_]
+    if len(members) < MIN_TASKS:
+        return None
+    descriptor = checked_descriptor(descriptor, "the new task", kb.descriptors_[members[0]].size)
     return descriptor_regression(np.array([kb.alphas_[t] for t in members]),
                                  np.array([kb.descriptors_[t] for t in members]), descriptor,
                                  np.array([kb.hessians_[t] for t in members]))

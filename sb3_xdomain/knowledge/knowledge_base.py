@@ -23,7 +23,6 @@ import numpy as np
 from sb3_xdomain.knowledge import state as knowledge_state
 from sb3_xdomain.knowledge.descriptors import (
     DescriptorDictionary,
-    checked_descriptor,
     coupling_rows,
     group_dictionary,
     task_descriptor,
@@ -237,10 +236,8 @@ class KnowledgeBase(EstimatorParams):
         code = self.prior_code(group)
         if code is None:
             return None
-        dictionary = None if descriptor is None else self.descriptor_dictionary(group)
-        if dictionary is None:
-            return self.basis(group) @ code
-        return zero_shot_theta(self, group, checked_descriptor(descriptor, "the new task", dictionary.mean.size))
+        zero_shot = None if descriptor is None else zero_shot_theta(self, group, descriptor)
+        return self.basis(group) @ code if zero_shot is None else zero_shot
 
     def descriptor_dictionary(self, group: str, exclude: str | None = None) -> DescriptorDictionary | None:
         """The group's descriptor dictionary fitted to its current codes (leaving ``exclude`` out), or ``None`` with
