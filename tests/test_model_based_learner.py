@@ -204,6 +204,46 @@ def test_saturated_actions_are_detected_and_the_model_stays_exact():
     assert np.all(np.isfinite(result.alpha)) and np.all(np.linalg.eigvalsh(result.hessian) > 0)
 
 
+def nearly_always_saturated_batch(bounds: np.ndarray, scale: float = 20.0, seed: int = 2) -> Trajectories:
+    """The linear system driven by actions so large that 94–97 % of them saturate (as under a high gain): the
+    environment acts with ``clip(a, −b, b)``, the batch holds ``a``."""
+    rng = np.random.default_rng(seed)
+    n, m = 100, 10
+    x = rng.standard_normal((n, 3))
+    observations, actions, rewards = [], [], []
+    for _ in range(m):
+        a = scale * rng.standard_normal((n, 2))
+        acted = np.clip(a, -bounds, bounds)
+        observations.append(x)
+        actions.append(a)
+        rewards.append(-np.einsum("ni,ij,nj->n", x, Q, x) - np.einsum("ni,ij,nj->n", acted, R, acted))
+        x = 0.5 * (x @ A.T + acted @ B.T)  # contracted, so that the states stay of order one over the steps
+    return Trajectories(np.stack(observations, 1), np.stack(actions, 1), np.stack(rewards, 1))
+
+
+@pytest.mark.parametrize("seed", [2, 3, 4])
+def test_bound_found_when_nearly_every_action_saturates(seed):
+    """Below the 5 % quantile of |a| and for both actions: a bound estimated too high shrinks the fitted B by the same
+    factor and inflates the certainty-equivalent gain (the runaway of ``docs/base_learners.md``)."""
+    bounds = np.array([1.5, 0.7])
+    batch = nearly_always_saturated_batch(bounds, seed=seed)
+    assert np.mean(np.abs(batch.actions) > bounds) > 0.94
+    model = ModelBasedLearner(locality=None, model_ridge=1e-12, cost_prior=0.0).fit(batch)
+    np.testing.assert_allclose(model.action_bound, bounds, rtol=0.02)
+    np.testing.assert_allclose(model.b_matrix, 0.5 * B, atol=1e-3)
+
+
+def test_unchecked_ridge_fit_solves_a_singular_design():
+    """``max_condition=inf`` (the cost fits) means no check: the ridge keeps a singular Gram matrix solvable."""
+    from sb3_xdomain.learners.system_id import ModelFitError, _ridge_lstsq
+
+    design = np.hstack([np.ones((50, 1)), np.ones((50, 1)), np.arange(50.0)[:, None]])  # two equal columns
+    solution = _ridge_lstsq(design, np.arange(50.0), 1e-6, np.inf, np.ones(50))
+    np.testing.assert_allclose(design @ solution, np.arange(50.0), atol=1e-4)
+    with pytest.raises(ModelFitError, match="condition number"):
+        _ridge_lstsq(design, np.arange(50.0), 1e-6, 1e12, np.ones(50))
+
+
 @pytest.mark.parametrize("saturation", [None, 0.5])
 def test_adjoint_gradient_matches_finite_differences_and_torch_autograd(saturation):
     # The numpy adjoint of J against central differences of J itself, and against the torch autograd graph of

@@ -66,14 +66,15 @@ def _ridge_lstsq(
     """Weighted least squares with a ridge relative to the columns' scale, toward ``prior`` (default 0).
 
     :raises ModelFitError: a design whose (scaled, weighted) Gram matrix has a condition number above ``max_condition``
+        (``inf``: no check, the ridge alone keeps the system solvable)
     """
     root = np.sqrt(weights / weights.sum())[:, None]
     scale = np.sqrt(np.sum((root * design) ** 2, axis=0))
     scale[scale == 0] = 1.0
     scaled = root * design / scale
     gram = scaled.T @ scaled
-    eigenvalues = np.linalg.eigvalsh(gram)
-    if not eigenvalues[0] > eigenvalues[-1] / max_condition:
+    eigenvalues = np.linalg.eigvalsh(gram) if np.isfinite(max_condition) else None
+    if eigenvalues is not None and not eigenvalues[0] > eigenvalues[-1] / max_condition:
         raise ModelFitError(
             f"the batch does not excite every feature (condition number of the design "
             f"{eigenvalues[-1] / max(eigenvalues[0], 1e-300):.1e} > {max_condition:.0e}): too few or too similar "
@@ -184,6 +185,9 @@ def locality_weights(x: np.ndarray, starts: np.ndarray, locality: float | None) 
 
 #: The start states the cost of a saturating gain is simulated from (a subset, evenly spaced, of the batch's).
 MAX_ROLLOUT_STARTS = 25
+#: The quantiles of ``|a_i|`` the saturation search of :func:`estimate_action_bound` starts from: down to the
+#: smallest action, so that a bound below the 5 % quantile (a gain that saturates 95 % of the steps) is found.
+BOUND_QUANTILES = np.concatenate([[0.0, 0.01, 0.025], np.linspace(0.05, 0.995, 12)])
 
 
 def _dynamics_residual(x: np.ndarray, u: np.ndarray, x_next: np.ndarray, weights: np.ndarray, ridge: float,
@@ -202,15 +206,24 @@ def estimate_action_bound(x: np.ndarray, u: np.ndarray, x_next: np.ndarray, weig
 
     The batch holds the actions as sampled; an environment that clips them acts with ``clip(a, −b, b)``, and a
     linear fit on the unclipped actions is biased (a high gain looks like a weak ``B``). For each action in turn,
-    ``b_i`` is searched over quantiles of ``|a_i|`` and then refined between the neighbouring quantiles; it is kept
-    only if it cuts the weighted residual of the dynamics fit below ``improvement`` times that without it.
+    ``b_i`` is searched over the quantiles :data:`BOUND_QUANTILES` of ``|a_i|`` and then refined between the
+    neighbouring quantiles; it is kept only if it cuts the weighted residual of the dynamics fit below
+    ``improvement`` times that without it. With several actions the search goes over them twice.
+
+    The search reaches down to the smallest ``|a_i|``: under a high gain nearly every action saturates, and only
+    ``B b`` is identified from the saturated steps. A bound estimated too high (above the few unsaturated actions)
+    then shrinks the fitted ``B`` by the same factor, the certainty-equivalent gain grows by it, and the next batch
+    saturates more: the feedback that made gains run away inside the lifelong learner (``docs/base_learners.md``).
 
     :return: ``(n_a,)``
     """
     bound = np.full(u.shape[1], np.inf)
     base = _dynamics_residual(x, u, x_next, weights, ridge, bound)
-    for i in range(u.shape[1]):
-        levels = np.unique(np.quantile(np.abs(u[:, i]), np.linspace(0.05, 0.995, 12)))
+    # Two passes when there are several actions: an action whose saturation shows only once another's is modelled
+    # (the residual of the other's clipping hides it) is missed by one greedy pass.
+    passes = 2 if u.shape[1] > 1 else 1
+    for i in [action for _ in range(passes) for action in range(u.shape[1])]:
+        levels = np.unique(np.quantile(np.abs(u[:, i]), BOUND_QUANTILES))
         trial = bound.copy()
 
         def residual(b: float, trial: np.ndarray = trial, i: int = i) -> float:
