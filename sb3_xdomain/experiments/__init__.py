@@ -18,6 +18,8 @@ IJCAI 2015, §7, and ``docs/``).
   (:mod:`~sb3_xdomain.experiments.compare`, ``docs/compare.md``);
 - ``python -m sb3_xdomain.experiments.ceiling``: the limit of a linear policy on each task
   (:mod:`~sb3_xdomain.experiments.ceiling`);
+- ``python -m sb3_xdomain.experiments.family_starts``: what a start built from a domain's exactly known tasks can
+  promise a new task of the domain (:mod:`~sb3_xdomain.experiments.family_starts`);
 - ``python -m sb3_xdomain.experiments.baselines``: the rl-zoo3 tuning behind ``hyperparams/ars.yml`` (and
   files for the other algorithms it can tune)
   (:mod:`~sb3_xdomain.experiments.baselines`);
