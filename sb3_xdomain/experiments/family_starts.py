@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 import scipy.optimize
 
+from sb3_xdomain.experiments.ceiling import _return_function
 from sb3_xdomain.experiments.cli import add_seed_arguments, start_command
 from sb3_xdomain.experiments.results import write_csv_atomic, write_text_atomic
 from sb3_xdomain.experiments.runner import run_jobs
@@ -52,18 +53,9 @@ HEADER = ("seed", "domain", "task", "start", "relative_return")
 
 def _relative_return_function(env: Any, seed: int, n: int = N_STARTS) -> Any:
     """``Θ ↦ (R(Θ) − R0) / |R0|`` of the mean action on ``n`` start states of the task (``−inf``: it diverged)."""
-    from sb3_xdomain.envs import rollout_returns
-
     system = env.unwrapped
-    starts = system.batch_reset(n, np.random.default_rng(seed))
-    shape = (system.action_dim, system.state_dim)
-
-    def mean_return(gain: np.ndarray) -> float:
-        with np.errstate(all="ignore"):
-            value = float(np.mean(rollout_returns(system, np.asarray(gain).reshape(shape), starts)))
-        return value if np.isfinite(value) else -np.inf
-
-    zero = mean_return(np.zeros(shape))
+    mean_return = _return_function(system, system.batch_reset(n, np.random.default_rng(seed)))
+    zero = mean_return(np.zeros((system.action_dim, system.state_dim)))
     return lambda gain: (mean_return(gain) - zero) / abs(zero)
 
 
