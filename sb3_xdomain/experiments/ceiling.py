@@ -80,7 +80,7 @@ def fraction_of_limit(value: float | np.ndarray, zero: float | np.ndarray,
     return (np.asarray(value) - zero) / (np.asarray(ceiling) - zero)
 
 
-def _return_function(system: Any, starts: np.ndarray) -> Any:
+def mean_return_function(system: Any, starts: np.ndarray) -> Any:
     """``Θ ↦`` mean-action return from ``starts``: the compiled rollout where the domain has one, else numpy."""
     from sb3_xdomain.envs import compiled, rollout_returns
 
@@ -118,7 +118,7 @@ def task_ceiling(env: Any, n: int = N_EVAL, seed: int = EVAL_SEED,
 
     system = env.unwrapped
     starts = system.batch_reset(n, np.random.default_rng(seed))
-    mean_return = _return_function(system, starts)
+    mean_return = mean_return_function(system, starts)
     shape = (system.action_dim, system.state_dim)
     zero = float(rollout_returns(system, np.zeros(shape), starts).mean())
     start, start_value, start_weight = np.zeros(shape), zero, float("nan")

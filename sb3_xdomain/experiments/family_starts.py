@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 import scipy.optimize
 
-from sb3_xdomain.experiments.ceiling import _return_function
+from sb3_xdomain.experiments.ceiling import mean_return_function
 from sb3_xdomain.experiments.cli import add_seed_arguments, start_command
 from sb3_xdomain.experiments.results import write_csv_atomic, write_text_atomic
 from sb3_xdomain.experiments.runner import run_jobs
@@ -54,7 +54,7 @@ HEADER = ("seed", "domain", "task", "start", "relative_return")
 def _relative_return_function(env: Any, seed: int, n: int = N_STARTS) -> Any:
     """``Θ ↦ (R(Θ) − R0) / |R0|`` of the mean action on ``n`` start states of the task (``−inf``: it diverged)."""
     system = env.unwrapped
-    mean_return = _return_function(system, system.batch_reset(n, np.random.default_rng(seed)))
+    mean_return = mean_return_function(system, system.batch_reset(n, np.random.default_rng(seed)))
     zero = mean_return(np.zeros((system.action_dim, system.state_dim)))
     return lambda gain: (mean_return(gain) - zero) / abs(zero)
 
