@@ -12,6 +12,7 @@ from sb3_xdomain import CrossDomainPGELLA, make_suite_stream
 from sb3_xdomain.experiments.compare import batch_return
 from sb3_xdomain.experiments.learners import first_tasks
 from sb3_xdomain.learners import BASE_LEARNERS, ModelBasedLearner, Trajectories, make_base_learner
+from sb3_xdomain.learners.model_based import secant_hessian
 
 A = np.array([[1.0, 0.1, 0.0], [0.0, 1.0, 0.1], [0.05, -0.1, 0.98]])  # unstable open loop
 B = np.array([[0.0, 0.0], [0.1, 0.0], [0.02, 0.1]])
@@ -90,7 +91,7 @@ def test_hessian_matches_finite_differences_of_the_model_cost():
     theta = 0.1 * np.ones((2, 3))
     batch = linear_quadratic_batch(theta, m=10)
     learner = ModelBasedLearner(locality=None, step_fraction=0.5, hessian_ridge=1e-12, hessian_ridge_floor=1e-12,
-                                hessian_scale="model")
+                                hessian_scale="model", hessian_radius=0.0)  # the local Hessian
     result = learner.step(theta, 1.0, batch)
     model = learner.fit(batch)
     alpha, eps, d = result.alpha, 1e-4, result.alpha.size
@@ -110,7 +111,7 @@ def test_hessian_matches_finite_differences_of_the_model_cost():
     np.testing.assert_allclose(np.trace(scaled), 2 * np.trace(x.T @ x) / batch.n_trajectories, rtol=1e-6)
     np.testing.assert_allclose(scaled / np.trace(scaled), numeric / np.trace(numeric), rtol=1e-4, atol=1e-8)
     # step_fraction = 0.5: half way from θ to the certainty-equivalent gain.
-    full = ModelBasedLearner(locality=None).step(theta, 1.0, batch).alpha
+    full = ModelBasedLearner(locality=None, hessian_radius=0.0).step(theta, 1.0, batch).alpha
     np.testing.assert_allclose(result.alpha, 0.5 * (theta.reshape(-1) + full), rtol=1e-10)
 
 
@@ -159,6 +160,7 @@ def test_unidentifiable_model_falls_back_to_theta():
         result = ModelBasedLearner().step(theta, 1.0, batch)
     np.testing.assert_array_equal(result.alpha, theta.reshape(-1))
     assert np.all(np.isfinite(result.hessian)) and np.all(np.linalg.eigvalsh(result.hessian) > 0)
+    assert result.excess_loss is None  # no model, no estimate of the loss beyond Γ
 
 
 def test_learns_inside_cdpgella(tmp_path):
@@ -276,3 +278,55 @@ def test_model_cost_benchmark_runs_and_the_two_agree():
     assert max(row["gradient_difference"] for row in rows) < 1e-9
     assert max(row["hessian_difference"] for row in rows) < 1e-5
     assert all(row["grad_numpy_s"] > 0 and row["grad_torch_s"] > 0 for row in rows)
+
+
+def test_excess_loss_is_what_the_hessian_approximates_near_alpha_and_not_far():
+    """``excess_loss(θ) = 2κ (J(θ) − J(α))``: near the CE gain it is ``||θ − α||²_Γ`` (both scales); far along a
+    direction it is whatever the model says, here more than the quadratic along the gain itself."""
+    theta = 0.1 * np.ones((2, 3))
+    batch = linear_quadratic_batch(theta, m=10)
+    for scale in ("model", "fisher"):
+        learner = ModelBasedLearner(locality=None, hessian_ridge=1e-12, hessian_ridge_floor=1e-12, hessian_scale=scale,
+                                    hessian_radius=0.0)
+        result = learner.step(theta, 1.0, batch)
+        assert result.excess_loss is not None
+        assert result.excess_loss(result.alpha) == pytest.approx(0.0, abs=1e-9)
+        for seed in range(3):
+            direction = np.random.default_rng(seed).standard_normal(result.alpha.size)
+            step = 1e-3 * direction / np.linalg.norm(direction)
+            quadratic = step @ result.hessian @ step
+            assert result.excess_loss(result.alpha + step) == pytest.approx(quadratic, rel=1e-3)
+    # Far away the two part: the zero gain costs the model more (or less) than the quadratic says, not the same.
+    far = result.excess_loss(np.zeros_like(result.alpha))
+    assert far > 0 and abs(far - result.alpha @ result.hessian @ result.alpha) > 1e-3 * far
+
+
+def test_secant_hessian_raises_each_flat_direction_to_the_models_curvature_over_the_radius():
+    """``hessian_radius``: each eigenvalue of ∇²J(α) raised to ``(J(α + r v) + J(α − r v) − 2 J(α)) / r²`` along its
+    eigenvector (r = hessian_radius · ||α||), never lowered, never above the largest; r → 0 gives ∇²J back."""
+    theta = 0.1 * np.ones((2, 3))
+    batch = linear_quadratic_batch(theta, m=10)
+    local = ModelBasedLearner(locality=None, hessian_scale="model", hessian_radius=0.0, hessian_ridge=1e-12,
+                              hessian_ridge_floor=1e-12)
+    alpha = local.step(theta, 1.0, batch).alpha.reshape(2, 3)
+    model = local.fit(batch)
+    hessian = local.model_hessian(model, alpha)
+    eigenvalues, vectors = np.linalg.eigh(hessian)
+    radius = float(np.linalg.norm(alpha))
+    raised = secant_hessian(model, alpha, hessian, radius)
+    new_values = np.array([v @ raised @ v for v in vectors.T])
+    assert np.all(new_values >= eigenvalues - 1e-12) and np.all(new_values <= eigenvalues[-1] * (1 + 1e-12))
+    for i, v in enumerate(vectors.T):
+        step = radius * v.reshape(alpha.shape)
+        secant = (local.model_cost(model, alpha + step) + local.model_cost(model, alpha - step)
+                  - 2 * local.model_cost(model, alpha)) / radius**2
+        assert new_values[i] == pytest.approx(min(max(eigenvalues[i], secant), eigenvalues[-1]), rel=1e-9)
+    assert np.any(new_values > eigenvalues * 1.01)  # the LQ cost is not quadratic in the gain: something is raised
+    np.testing.assert_allclose(secant_hessian(model, alpha, hessian, 1e-4 * radius), hessian,
+                               rtol=1e-3, atol=1e-6 * eigenvalues[-1])
+    # The learner with hessian_radius=1 returns the raised Γ (same scale "model", no floor to speak of).
+    wide = ModelBasedLearner(locality=None, hessian_scale="model", hessian_ridge=1e-12, hessian_ridge_floor=1e-12,
+                             hessian_radius=1.0)
+    np.testing.assert_allclose(wide.step(theta, 1.0, batch).hessian, raised, rtol=1e-8, atol=1e-10)
+    with pytest.raises(ValueError, match="hessian_radius"):
+        ModelBasedLearner(hessian_radius=-1.0).step(theta, 1.0, batch)

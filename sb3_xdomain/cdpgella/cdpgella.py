@@ -147,6 +147,9 @@ class CrossDomainPGELLA(RoundRollback, TaskRecords, TaskStarts, RoundLogs, Model
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"LinearGaussianPolicy": LinearGaussianPolicy}
     default_knowledge_sharing: ClassVar[str] = "cross_domain"
+    #: ``loss_checks`` of the knowledge base unless ``knowledge_base_kwargs`` sets it: each new code is checked
+    #: against the base learner's own loss (the model-based learner's; docs/prior.md, "Γ_t is local").
+    default_loss_checks: ClassVar[int] = 3
     policy: LinearGaussianPolicy
 
     def __init__(
@@ -242,7 +245,7 @@ class CrossDomainPGELLA(RoundRollback, TaskRecords, TaskStarts, RoundLogs, Model
         # A prior start goes with a prior-centred encoding: the first α_t is one step from the prior, and the Lasso
         # should describe it as the group's typical task plus deviations (docs/prior.md).
         code_prior = "group_mean" if self.new_task_start == "prior" else "zero"
-        return {"code_prior": code_prior, **self.knowledge_base_kwargs}
+        return {"code_prior": code_prior, "loss_checks": self.default_loss_checks, **self.knowledge_base_kwargs}
 
     def _base_learner_settings(self) -> dict[str, Any]:
         return {"learning_rate": float(self.lr_schedule(1.0)), **DEFAULT_BASE_LEARNER_KWARGS,
@@ -514,6 +517,10 @@ class PGELLA(CrossDomainPGELLA):
     """
 
     default_knowledge_sharing: ClassVar[str] = "per_domain"
+    #: PG-ELLA as published: its encodings are not checked against the base learner's loss. On held-apart seeds
+    #: 1000–1009 the check doubled its helicopter catastrophes (its basis, one gradient step per round, keeps
+    #: moving θ_t into other flat directions; docs/prior.md, "Γ_t is local"). ``knowledge_base_kwargs`` can set it.
+    default_loss_checks: ClassVar[int] = 0
 
 
 class PG(CrossDomainPGELLA):

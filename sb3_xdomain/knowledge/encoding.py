@@ -7,6 +7,11 @@ same objective) and the code with the lower objective is kept.
 
 **Prior-centred encoding** (``docs/prior.md``). With a centre ``c`` (the group's mean code ``s̄_g``) the penalty
 is ``μ1 ||s − c||₁``; substituting ``s = c + u`` gives an ordinary Lasso in ``u`` of the residual ``α − B c``.
+
+**Γ_t is local** (``docs/prior.md``). ``||α_t − θ||²_Γ`` is the second-order expansion of the task's loss at α_t; a
+code whose ``θ = B_g s`` lies far along a direction in which the loss is flat *at α_t* may lose the task (a gain
+shrunk until it no longer stabilises). :func:`secant_correction` raises Γ_t along ``θ − α_t`` when the base
+learner's own estimate of the loss at θ (``PolicyGradientResult.excess_loss``) says the quadratic underestimates it.
 """
 
 from __future__ import annotations
@@ -116,6 +121,38 @@ def _refined_code(X: np.ndarray, y: np.ndarray, mu1: float, penalty: float, code
     if np.all(np.isfinite(candidate)) and lasso_objective(candidate) <= lasso_objective(code):
         return candidate.copy()
     return code
+
+
+#: The encoding is checked when the base learner's loss at θ exceeds the quadratic ``||θ − α||²_Γ`` this many times.
+LOSS_CHECK_FACTOR = 2.0
+
+
+def secant_correction(hessian: np.ndarray, step: np.ndarray, loss: float,
+                      factor: float = LOSS_CHECK_FACTOR) -> np.ndarray | None:
+    """
+    Γ raised along ``step = θ − α`` so that the quadratic ``stepᵀ Γ' step`` meets ``loss``, the base learner's own
+    estimate of what acting with θ instead of α costs (a secant condition, as quasi-Newton updates impose one); the
+    curvature along ``step`` is raised at most to Γ's largest eigenvalue, so that one bad point cannot make the task
+    outweigh the rest of its group in the basis update. Only ``u uᵀ`` (``u = step/||step||``) is added: Γ stays
+    symmetric positive definite and unchanged in every direction orthogonal to ``step``.
+
+    :param hessian: ``(d_g, d_g)`` Γ_t
+    :param step: ``(d_g,)`` ``θ − α_t`` for the encoded θ
+    :param loss: the learner's loss at θ in Γ's units (``inf``: θ fails in the learner's model)
+    :param factor: correct only when ``loss > factor · stepᵀ Γ step``
+    :return: the corrected Γ, or ``None`` when the quadratic is close enough (or the step is zero, or the loss NaN)
+    """
+    squared_norm = float(step @ step)
+    quadratic = float(step @ hessian @ step)
+    if squared_norm == 0.0 or not loss > factor * quadratic:
+        return None
+    curvature = quadratic / squared_norm
+    target = min(loss / squared_norm, float(np.linalg.eigvalsh(hessian)[-1]))
+    if target <= curvature:
+        return None
+    direction = step / math.sqrt(squared_norm)
+    corrected = hessian + (target - curvature) * np.outer(direction, direction)
+    return 0.5 * (corrected + corrected.T)
 
 
 def fit_projection(psi: np.ndarray, L: np.ndarray, alpha: np.ndarray, candidates: list[np.ndarray]) -> np.ndarray:

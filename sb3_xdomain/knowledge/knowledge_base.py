@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import copy
 import math
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -28,7 +29,7 @@ from sb3_xdomain.knowledge.descriptors import (
     task_descriptor,
     zero_shot_theta,
 )
-from sb3_xdomain.knowledge.encoding import fit_projection, lasso_code, revive_columns
+from sb3_xdomain.knowledge.encoding import fit_projection, lasso_code, revive_columns, secant_correction
 from sb3_xdomain.knowledge.guards import divergence, objective_before_update
 from sb3_xdomain.knowledge.parameters import PARAM_NAMES, EstimatorParams
 from sb3_xdomain.knowledge.statistics import (
@@ -97,6 +98,9 @@ class KnowledgeBase(EstimatorParams):
         ``"off"`` (stored, not used), ``"zero_shot"`` (a new task starts from the code its descriptor predicts) or
         ``"coupled"`` (also TaDeLL's coupled encoding of every task, with ``descriptor_weight``)
     :param descriptor_weight: the weight of a descriptor's rows in the coupled encoding (``"coupled"`` only)
+    :param loss_checks: how many times a new round's code is checked against the base learner's own loss estimate
+        and Γ_t corrected (:meth:`observe_task`); 0: never, the paper's encoding. Only learners that estimate the
+        loss (the model-based one) are checked
     :param seed: seed of the generator that draws ``L``, random ``Ψ_g`` and revived columns
     """
 
@@ -120,6 +124,7 @@ class KnowledgeBase(EstimatorParams):
         code_prior: str = "zero",
         descriptor_mode: str = "off",
         descriptor_weight: float = 1.0,
+        loss_checks: int = 3,
         seed: int | None = None,
     ) -> None:
         self.n_components = n_components
@@ -140,6 +145,7 @@ class KnowledgeBase(EstimatorParams):
         self.code_prior = code_prior
         self.descriptor_mode = descriptor_mode
         self.descriptor_weight = descriptor_weight
+        self.loss_checks = loss_checks
         self.seed = seed
 
     @property
@@ -350,8 +356,29 @@ class KnowledgeBase(EstimatorParams):
         candidates.append(np.full(self.n_components, 1.0 / self.n_components))
         return fit_projection(psi, L, alpha, candidates)
 
+    def _checked_code(
+        self, alpha: np.ndarray, hessian: np.ndarray, basis: np.ndarray, centre: np.ndarray | None,
+        extra_rows: tuple[np.ndarray, np.ndarray] | None, excess_loss: Callable[[np.ndarray], float] | None,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The task's code and its Γ_t after up to ``loss_checks`` secant corrections: while the base learner's loss
+        at ``θ = B_g s`` exceeds the quadratic ``||θ − α||²_Γ`` :data:`~sb3_xdomain.knowledge.encoding.
+        LOSS_CHECK_FACTOR` times, Γ_t is raised along ``θ − α`` (:func:`~sb3_xdomain.knowledge.encoding.
+        secant_correction`) and the task encoded again (``docs/prior.md``, "Γ_t is local")."""
+        code = self.encode(alpha, hessian, basis, centre, extra_rows)
+        if excess_loss is None:
+            return code, hessian
+        for _ in range(self.loss_checks):
+            theta = basis @ code
+            corrected = secant_correction(hessian, theta - alpha, excess_loss(theta))
+            if corrected is None:
+                break
+            hessian = corrected
+            code = self.encode(alpha, hessian, basis, centre, extra_rows)
+        return code, hessian
+
     def observe_task(
-        self, task: str, group: str, alpha: np.ndarray, hessian: np.ndarray, descriptor: np.ndarray | None = None
+        self, task: str, group: str, alpha: np.ndarray, hessian: np.ndarray, descriptor: np.ndarray | None = None,
+        excess_loss: Callable[[np.ndarray], float] | None = None,
     ) -> None:
         """Store a task's ``α_t`` and ``Γ_t`` and update the group's statistics.
 
@@ -365,6 +392,9 @@ class KnowledgeBase(EstimatorParams):
         :param hessian: ``(d_g, d_g)`` Γ_t, symmetric positive (semi-)definite
         :param descriptor: the task's descriptor (kept from an earlier call if ``None``), coupled into its code with
             ``descriptor_weight > 0``
+        :param excess_loss: the base learner's own loss of acting with θ instead of α_t, in Γ's units
+            (``PolicyGradientResult.excess_loss``); with ``loss_checks > 0`` the code is checked against it and Γ_t
+            corrected where it underestimates the loss (the stored Γ_t is the corrected one). ``None``: no check
         :raises ValueError: on a wrong shape, NaN/inf, a non-PSD Γ, α or Γ beyond the supported scale, a bad descriptor
             (:data:`~sb3_xdomain.knowledge.guards.SUPPORTED_SCALE`), or a task under a new group; the state is unchanged
         """
@@ -390,8 +420,8 @@ class KnowledgeBase(EstimatorParams):
                     psi = self._fit_psi(psi, L, alpha, hessian)
             # A revisit is encoded again too, before the next update (PG-ELLA's Algorithm 1): with its old code that
             # update bends B_g until B_g s_old fits the new α_t, for every task of the group (docs/prior.md).
-            code = self.encode(alpha, hessian, psi @ L, self._centre(group, exclude=task),
-                               coupling_rows(self, group, task, descriptor))
+            code, hessian = self._checked_code(alpha, hessian, psi @ L, self._centre(group, exclude=task),
+                                               coupling_rows(self, group, task, descriptor), excess_loss)
             nnz_counts += (code != 0).astype(np.int64) - (old != 0)
             code_sum += code - old
             stats.add(alpha, hessian, code, +1.0)

@@ -146,7 +146,7 @@ class LifelongKnowledge:
         try:
             base = self._base_for_new_group(group, shape[0] * shape[1], initial_psi)
             if base is not None:
-                base.observe_task(task, group, alpha, hessian, descriptor)
+                base.observe_task(task, group, alpha, hessian, descriptor, result.excess_loss)
         except BaseException:
             if before is not None:  # a rejected first task of a group leaves neither the group nor a new base
                 self.restore(before)

@@ -10,7 +10,7 @@ from sb3_xdomain.knowledge.validation import check_params
 PARAM_NAMES = (
     "n_components", "latent_dim", "mu1", "mu2", "mu3", "update_rule", "learning_rate_L", "learning_rate_psi",
     "n_gradient_steps", "damping", "psi_init", "fixed_projection", "lasso_max_iter", "lasso_tol", "auto_revive",
-    "code_prior", "descriptor_mode", "descriptor_weight", "seed",
+    "code_prior", "descriptor_mode", "descriptor_weight", "loss_checks", "seed",
 )
 
 

@@ -90,6 +90,7 @@ def checked_params(state: Any, strict: bool, param_names: tuple[str, ...]) -> di
     params.setdefault("code_prior", "zero")  # files of release 0.1.0 predate the option
     params.setdefault("descriptor_mode", "off")  # and files before 0.2.0 these
     params.setdefault("descriptor_weight", 1.0)
+    params.setdefault("loss_checks", 0)  # files before 0.7.0 were learned without the check
     if set(params) != set(param_names):
         raise ValueError(f"state params must have exactly the keys {list(param_names)}")
     return params

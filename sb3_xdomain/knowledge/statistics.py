@@ -122,6 +122,7 @@ class KnowledgeState(Protocol):
     code_prior: str
     descriptor_mode: str
     descriptor_weight: float
+    loss_checks: int
     L_: np.ndarray
     latent_dim_: int
     psi_: dict[str, np.ndarray]

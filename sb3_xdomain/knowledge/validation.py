@@ -54,6 +54,9 @@ def check_params(kb: KnowledgeState) -> None:
         np.isfinite(weight) and weight >= 0
     ):
         raise ValueError(f"descriptor_weight must be a finite number >= 0, got {weight!r}")
+    checks = kb.loss_checks
+    if isinstance(checks, bool) or not isinstance(checks, (int, np.integer)) or checks < 0:
+        raise ValueError(f"loss_checks must be an int >= 0 (0: no check), got {checks!r}")
 
 
 def _float_array(value: Any, name: str, task: str) -> np.ndarray:

@@ -25,7 +25,8 @@ from __future__ import annotations
 
 import warnings
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from typing import ClassVar
 
 import numpy as np
@@ -48,6 +49,10 @@ class PolicyGradientResult:
         should be sampled with next, for a learner that learns it
         (:class:`~sb3_xdomain.learners.natural_gradient.TrustRegionNAC`); ``None``: keep the one the batch was
         sampled with. ``hessian`` is always the one of the batch's own σ
+    :param excess_loss: the learner's own estimate of what acting with parameters ``θ`` ``(d_g,)`` instead of α_t
+        costs, in the units of ``||θ − α_t||²_Γ`` (which approximates it near α_t; the model-based learner's
+        ``2 κ (J(θ) − J(α_t))``, :mod:`~sb3_xdomain.learners.model_based`), or ``None`` where the learner has no
+        estimate beyond Γ_t. The knowledge base checks its encodings with it (``docs/prior.md``, "Γ_t is local")
     """
 
     alpha: np.ndarray
@@ -55,6 +60,7 @@ class PolicyGradientResult:
     gradient: np.ndarray
     mean_return: float
     sigma: np.ndarray | None = None
+    excess_loss: Callable[[np.ndarray], float] | None = field(default=None, repr=False, compare=False)
 
 
 class BaseLearner(ABC):

@@ -91,6 +91,11 @@ class ModelBasedLearner(BaseLearner):
     :param cost_prior: the ridge of the cost fit toward the isotropic cost of
         :func:`~sb3_xdomain.learners.system_id.isotropic_cost` (in the fit's unit-RMS columns) instead of toward 0:
         the curvature in the directions the batch leaves open; 0: a plain ridge ``model_ridge``
+    :param hessian_radius: 0 (default): Γ_t is the local ``∇²J(α)``; ``r > 0``: each of its eigenvalues raised to the
+        model's curvature over ``r ||α||`` along its eigenvector (:func:`secant_hessian`). With 1 it kept helicopter
+        and bicycle gains whole inside the lifelong learner but cost double cart-pole tasks their policy
+        (``docs/base_learners.md``); the knowledge base's ``loss_checks`` (with :class:`ModelExcessLoss`) is the default
+        remedy instead
 
     The defaults (``locality=1``, ``cost_linear=False``, ``cost_prior=1e-2``, ``step_fraction=1``: alone, on suite
     seeds 1000–1004; ``hessian_scale="fisher"``: inside the lifelong algorithm, seeds 1000–1002) were chosen on
@@ -113,9 +118,11 @@ class ModelBasedLearner(BaseLearner):
         locality: float | None = 1.0,
         cost_linear: bool = False,
         cost_prior: float = 1e-2,
+        hessian_radius: float = 0.0,
         **base_settings: Any,
     ) -> None:
         super().__init__(**base_settings)
+        self.hessian_radius = hessian_radius
         self.cost_prior = cost_prior
         self.cost_linear = cost_linear
         self.locality = locality
@@ -141,6 +148,8 @@ class ModelBasedLearner(BaseLearner):
             raise ValueError(f"locality must be None or a finite number > 0, got {self.locality}")
         if self.hessian_scale not in HESSIAN_SCALES:
             raise ValueError(f"hessian_scale must be one of {HESSIAN_SCALES}, got {self.hessian_scale!r}")
+        if not (np.isfinite(self.hessian_radius) and self.hessian_radius >= 0):
+            raise ValueError(f"hessian_radius must be a finite number >= 0, got {self.hessian_radius!r}")
 
     # ------------------------------------------------------------------------------------------------ the model
     def fit(self, trajectories: Trajectories) -> TaskModel:
@@ -279,14 +288,18 @@ class ModelBasedLearner(BaseLearner):
         hessian = self.model_hessian(model, alpha)
         if not np.all(np.isfinite(hessian)):
             return self._fallback(theta, sigma, trajectories, "the model's cost has no finite curvature at α")
+        if self.hessian_radius > 0:
+            hessian = secant_hessian(model, alpha, hessian, self.hessian_radius * float(np.linalg.norm(alpha)))
+        scale = 1.0
         if self.hessian_scale == "fisher":
             fisher = self._fisher_twin().hessian(sigma, trajectories)
-            hessian = hessian * np.trace(fisher) / max(np.abs(np.linalg.eigvalsh(hessian)).sum(), 1e-300)
+            scale = float(np.trace(fisher) / max(np.abs(np.linalg.eigvalsh(hessian)).sum(), 1e-300))
         return PolicyGradientResult(
             alpha=alpha.reshape(-1),
-            hessian=self.definite(hessian),
+            hessian=self.definite(scale * hessian),
             gradient=self._model_gradient(model, theta),
             mean_return=float(trajectories.returns.mean()),
+            excess_loss=ModelExcessLoss(model, alpha, scale),
         )
 
     def _fisher_twin(self) -> BaseLearner:
@@ -294,3 +307,46 @@ class ModelBasedLearner(BaseLearner):
         twin = ModelBasedLearner(gamma=self.gamma, hessian_weighting="fisher", hessian_ridge=self.hessian_ridge,
                                  hessian_ridge_floor=self.hessian_ridge_floor)
         return twin
+
+
+def secant_hessian(model: TaskModel, alpha: np.ndarray, hessian: np.ndarray, radius: float) -> np.ndarray:
+    """``∇²J(α)`` with each eigenvalue raised to the model's curvature over ``radius`` along its eigenvector,
+    ``(J(α + r v) + J(α − r v) − 2 J(α)) / r²`` (at most the largest eigenvalue; ``inf`` where J is not finite):
+    the quadratic ``||θ − α||²_Γ`` then does not call a direction free in which the cost only *starts* flat."""
+    if radius <= 0:
+        return hessian
+    eigenvalues, vectors = np.linalg.eigh(0.5 * (hessian + hessian.T))
+    top = float(eigenvalues[-1])
+    centre = ModelBasedLearner.model_cost(model, alpha)
+    raised = eigenvalues.copy()
+    for i in range(eigenvalues.size):
+        step = radius * vectors[:, i].reshape(alpha.shape)
+        cost = ModelBasedLearner.model_cost
+        curvature = (cost(model, alpha + step) + cost(model, alpha - step) - 2.0 * centre) / radius**2
+        curvature = curvature if np.isfinite(curvature) else np.inf
+        raised[i] = max(eigenvalues[i], min(curvature, top))
+    result = (vectors * raised) @ vectors.T
+    return 0.5 * (result + result.T)
+
+
+class ModelExcessLoss:
+    """``θ ↦ 2 κ (J(θ) − J(α))``: what the model says acting with ``θ`` instead of α costs, in the units of Γ_t.
+
+    Near α (where ``∇J(α) = 0`` for the CE gain) ``J(θ) − J(α) ≈ ½ (θ − α)ᵀ ∇²J (θ − α)``, and Γ_t = κ ∇²J (κ the
+    ``"fisher"`` scale, or 1), so this is what ``||θ − α||²_{Γ_t}`` approximates; far from α it is not quadratic (a
+    gain shrunk along a direction the cost is flat in near α can destabilise the task). ``inf`` where ``J`` is not
+    finite. A plain object rather than a closure, so that a result can be copied and pickled.
+
+    :param model: the fitted model of the round
+    :param alpha: ``(n_a, n_x)`` α_t
+    :param scale: κ
+    """
+
+    def __init__(self, model: TaskModel, alpha: np.ndarray, scale: float) -> None:
+        self.model, self.alpha, self.scale = model, np.array(alpha, dtype=np.float64), float(scale)
+        self.reference = ModelBasedLearner.model_cost(model, self.alpha)
+
+    def __call__(self, theta: np.ndarray) -> float:
+        cost = ModelBasedLearner.model_cost(self.model, np.asarray(theta, dtype=np.float64).reshape(self.alpha.shape))
+        value = 2.0 * self.scale * (cost - self.reference)
+        return float(value) if np.isfinite(value) else float("inf")
