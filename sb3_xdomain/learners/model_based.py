@@ -344,9 +344,11 @@ class ModelExcessLoss:
 
     def __init__(self, model: TaskModel, alpha: np.ndarray, scale: float) -> None:
         self.model, self.alpha, self.scale = model, np.array(alpha, dtype=np.float64), float(scale)
-        self.reference = ModelBasedLearner.model_cost(model, self.alpha)
+        self.reference: float | None = None  # J(α), at the first call: PG and PG-ELLA never call it
 
     def __call__(self, theta: np.ndarray) -> float:
+        if self.reference is None:
+            self.reference = ModelBasedLearner.model_cost(self.model, self.alpha)
         cost = ModelBasedLearner.model_cost(self.model, np.asarray(theta, dtype=np.float64).reshape(self.alpha.shape))
         value = 2.0 * self.scale * (cost - self.reference)
         return float(value) if np.isfinite(value) else float("inf")
