@@ -317,11 +317,11 @@ def secant_hessian(model: TaskModel, alpha: np.ndarray, hessian: np.ndarray, rad
         return hessian
     eigenvalues, vectors = np.linalg.eigh(0.5 * (hessian + hessian.T))
     top = float(eigenvalues[-1])
-    centre = ModelBasedLearner.model_cost(model, alpha)
+    cost = ModelBasedLearner.model_cost
+    centre = cost(model, alpha)
     raised = eigenvalues.copy()
     for i in range(eigenvalues.size):
         step = radius * vectors[:, i].reshape(alpha.shape)
-        cost = ModelBasedLearner.model_cost
         curvature = (cost(model, alpha + step) + cost(model, alpha - step) - 2.0 * centre) / radius**2
         curvature = curvature if np.isfinite(curvature) else np.inf
         raised[i] = max(eigenvalues[i], min(curvature, top))
