@@ -54,11 +54,19 @@ def test_descriptor_linear_family_gets_the_right_zero_shot_policy(seed):
     dictionary = kb.descriptor_dictionary("g")
     basis_errors = [np.linalg.norm(kb.basis("g") @ dictionary.zero_shot_code(phi) - t) / np.linalg.norm(t)
                     for phi, t in zip(new, targets, strict=True)]
-    # Between the known tasks the start is the target; beyond the most unusual of them it is shrunk back onto its
-    # spread (within_spread), which costs a few per cent there and is still far closer than the mean.
-    assert max(np.median(errors), np.median(coupled_errors), np.median(basis_errors)) < 0.01
+    # Beyond the most unusual known task a prediction is shrunk back onto their spread (within_spread) and, for the
+    # α regression (both modes' start), onto their reach along itself (within_reach): a few per cent of the target
+    # off there (the box's corners lie outside the known tasks' hull), still far closer than the mean.
+    assert np.median(basis_errors) < 0.01
+    assert max(np.median(errors), np.median(coupled_errors)) < 0.05
     assert np.median(mean_errors) > 0.3
     assert all(e < m for e, m in zip(errors, mean_errors, strict=True))  # on the segment from the mean to the target
+    # Between the known tasks (convex combinations of their descriptors) neither shrinks: the start is the target.
+    mixing = np.random.default_rng(200 + seed).dirichlet(np.ones(3), size=10)
+    inside = np.array([w @ descriptors[i:i + 3] for i, w in enumerate(mixing)])
+    inside_errors = [np.linalg.norm(kb.prior_theta("g", phi) - t) / np.linalg.norm(t)
+                     for phi, t in zip(inside, inside @ weights.T + offset, strict=True)]
+    assert max(inside_errors) < 0.01
     # descriptor_mode="off" stores descriptors but never uses them: the prior is the group's mean, as before.
     for phi in new[:3]:
         np.testing.assert_array_equal(without.prior_theta("g", phi), without.prior_theta("g"))
@@ -287,6 +295,24 @@ def test_a_prediction_beyond_the_known_tasks_is_shrunk_onto_their_spread():
     shrunk = within_spread(far, known)
     assert shrunk @ inverse @ shrunk == pytest.approx(radius)
     np.testing.assert_allclose(shrunk / np.linalg.norm(shrunk), far / np.linalg.norm(far))
+
+
+def test_a_prediction_goes_no_farther_along_itself_than_the_farthest_known_task():
+    from sb3_xdomain.knowledge.descriptors import within_reach
+
+    # Gains spread far on one side of their mean (one stiff task): the ellipsoid would let a prediction go as far
+    # on the other side; the reach stops it at the farthest known task in its direction.
+    known = np.array([[1.0, 0.0], [1.2, 0.1], [0.9, -0.1], [5.0, 0.0]])
+    known -= known.mean(axis=0)
+    inside = 0.5 * known[3]
+    np.testing.assert_array_equal(within_reach(inside, known), inside)
+    below = -3.0 * np.array([1.0, 0.0])
+    shortened = within_reach(below, known)
+    np.testing.assert_allclose(shortened, np.array([known[:, 0].min(), 0.0]))
+    assert within_reach(np.array([0.0, 0.0]), known).tolist() == [0.0, 0.0]
+    # A direction no known task moves in: the mean.
+    flat = np.array([[1.0, 0.0], [-1.0, 0.0]])
+    np.testing.assert_array_equal(within_reach(np.array([0.0, 2.0]), flat), np.zeros(2))
 
 
 def _random_metrics(rng: np.random.Generator, n: int, d: int, flat: float = 1.0) -> np.ndarray:

@@ -40,7 +40,9 @@ fixed small ridge (on held-apart suite seeds the bicycle's zero-shot policy then
 its mean); when the descriptors predict nothing the largest weight wins and the start is the group's mean. A
 prediction that lies beyond the most unusual known task (in the Mahalanobis distance of the known codes, or α_t
 for the control) is shrunk back onto it (:func:`within_spread`): on held-apart seeds a lone cart-pole task's
-zero-shot start extrapolated to 2.7 times the zero policy's cost. With
+zero-shot start extrapolated to 2.7 times the zero policy's cost. A predicted α goes no farther from the group's
+mean, in its own direction, than the farthest known α_t does (:func:`within_reach`), since the ellipsoid lets a
+prediction go as far past the mean on the side no task lies on as the most unusual task lies on the other. With
 ``descriptor_mode="coupled"`` the weight ``w_g`` is multiplied by the leave-one-out R² of ``D_g`` (at least 0): a
 fixed weight with descriptors that say nothing about the policies pulls the codes towards them, the next ``D_g``
 fits the pull, and the two feed each other. The R² damps that but does not stop it (``tests/test_descriptors.py``),
@@ -150,6 +152,20 @@ def within_spread(deviation: np.ndarray, centred: np.ndarray) -> np.ndarray:
     return _shrunk(deviation, *spread_of(centred))
 
 
+def within_reach(deviation: np.ndarray, centred: np.ndarray) -> np.ndarray:
+    """A predicted deviation from the group's mean, shortened (along itself) so that it goes no farther in its own
+    direction than the farthest known task does: ``t ≤ max_i ⟨c_i, u⟩`` for ``deviation = t u``, ``||u|| = 1``, the
+    ``c_i`` the known tasks' centred parameters (Euclidean, in θ's own coordinates). The Mahalanobis ellipsoid of
+    :func:`within_spread` is symmetric: a group whose gains spread far on one side of their mean (one stiff task)
+    lets a prediction go as far on the other side, beyond every known gain, where a cart-pole gain too small to
+    hold the pole is a catastrophe (``docs/prior.md``). A direction no known task moves in gives the mean."""
+    squared = float(deviation @ deviation)
+    if squared <= 0.0:
+        return deviation
+    reach = max(float(np.max(centred @ deviation)), 0.0) / squared
+    return deviation * min(1.0, reach)
+
+
 def _standardised(descriptors: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Mean, scale (1 where an entry does not vary) and the standardised descriptors."""
     mean = descriptors.mean(axis=0)
@@ -185,7 +201,8 @@ def descriptor_regression(alphas: np.ndarray, descriptors: np.ndarray, descripto
                           hessians: np.ndarray | None = None) -> np.ndarray:
     """
     The regression of the group's α_t on their standardised descriptors, evaluated at a new task's ``descriptor``,
-    its prediction shrunk onto the known tasks' spread (:func:`within_spread`); the group's mean α with fewer than
+    its prediction shrunk onto the known tasks' spread and reach (:func:`within_spread`, :func:`within_reach`); the
+    group's mean α with fewer than
     :data:`MIN_TASKS` tasks.
 
     Without ``hessians``: the ridge regression in which every entry of α counts alike (ridge weight by leave-one-out,
@@ -217,7 +234,7 @@ def descriptor_regression(alphas: np.ndarray, descriptors: np.ndarray, descripto
 def _regression(alphas: np.ndarray, descriptors: np.ndarray, descriptor: np.ndarray,
                 hessians: np.ndarray | None) -> np.ndarray:
     """One route of :func:`descriptor_regression`: the plain ridge regression (``hessians`` ``None``) or
-    :func:`metric_regression`, at ``descriptor``, shrunk onto the known tasks' spread."""
+    :func:`metric_regression`, at ``descriptor``, shrunk onto the known tasks' spread and reach."""
     mean_alpha = alphas.mean(axis=0)
     if alphas.shape[0] < MIN_TASKS:
         return mean_alpha
@@ -229,7 +246,8 @@ def _regression(alphas: np.ndarray, descriptors: np.ndarray, descriptor: np.ndar
     else:
         coefficients, _, _ = metric_regression(standardised, alphas, hessians)
         deviation = coefficients @ np.concatenate([[1.0], new]) - mean_alpha
-    return mean_alpha + within_spread(deviation, alphas - mean_alpha)
+    centred = alphas - mean_alpha
+    return mean_alpha + within_reach(within_spread(deviation, centred), centred)
 
 
 def unit_metrics(hessians: np.ndarray) -> np.ndarray:
