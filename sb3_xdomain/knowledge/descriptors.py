@@ -202,8 +202,7 @@ def descriptor_regression(alphas: np.ndarray, descriptors: np.ndarray, descripto
     """
     The regression of the group's α_t on their standardised descriptors, evaluated at a new task's ``descriptor``,
     its prediction shrunk onto the known tasks' spread and reach (:func:`within_spread`, :func:`within_reach`); the
-    group's mean α with fewer than
-    :data:`MIN_TASKS` tasks.
+    group's mean α with fewer than :data:`MIN_TASKS` tasks.
 
     Without ``hessians``: the ridge regression in which every entry of α counts alike (ridge weight by leave-one-out,
     as in :func:`fit_dictionary`), the control without a basis. With the tasks' Γ_t: that one or
