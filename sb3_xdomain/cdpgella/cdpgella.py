@@ -114,7 +114,12 @@ class CrossDomainPGELLA(RoundRollback, TaskRecords, TaskStarts, RoundLogs, Model
     :param new_task_start: Where a task met for the first time starts: ``"prior"`` (the default): its group's
         prior Ψ_g L s̄_g, the mean θ_t of the group's tasks learned so far (PG-ELLA: L_g s̄_g; PG: the mean α_t),
         with codes encoded towards s̄_g instead of 0 (``docs/prior.md``; on held-out tasks of held-apart suite seeds
-        it beat θ = 0 on every domain), or ``"zero"`` (θ = 0, standard PG and the paper). A task of a new group
+        it beat θ = 0 on every domain), ``"cautious"``: with a base learner that returns cautious gains (the model-based
+        one: its model's LQR gain under a raised action cost, wider stability margins than α_t), the mean of the
+        group's cautious gains where, scored by each learned task's own model on the starts the group's other tasks
+        would have given it, they serve the group better than the mean α_t, and the prior otherwise (and whenever a
+        descriptor gives the start; ``docs/prior.md``, "A cautious start"), or ``"zero"`` (θ = 0, standard PG and the
+        paper). A task of a new group
         starts from θ = 0 either way. It also decides what an unlearned task of the stream acts with on the padded
         view (``predict``, ``evaluate_policy``).
     :param novel_domain_start: Where the first task of a group with no task yet starts: ``"paper"`` (the default:
@@ -244,7 +249,7 @@ class CrossDomainPGELLA(RoundRollback, TaskRecords, TaskStarts, RoundLogs, Model
     def _knowledge_base_settings(self) -> dict[str, Any]:
         # A prior start goes with a prior-centred encoding: the first α_t is one step from the prior, and the Lasso
         # should describe it as the group's typical task plus deviations (docs/prior.md).
-        code_prior = "group_mean" if self.new_task_start == "prior" else "zero"
+        code_prior = "zero" if self.new_task_start == "zero" else "group_mean"
         return {"code_prior": code_prior, "loss_checks": self.default_loss_checks, **self.knowledge_base_kwargs}
 
     def _base_learner_settings(self) -> dict[str, Any]:
@@ -425,6 +430,8 @@ class CrossDomainPGELLA(RoundRollback, TaskRecords, TaskStarts, RoundLogs, Model
         self._register_task(task)
         if result.sigma is not None:
             self._task_info[task.name]["sigma"] = [float(value) for value in result.sigma]
+        if self.new_task_start == "cautious":  # two model evaluations a round, that no other start reads
+            self.record_start_scores(task, result.cautious_alpha, result.relative_cost)
         if task.group not in self._pending_basis_groups:
             self._pending_basis_groups.append(task.group)
         if task.name not in self._pending_reencode:

@@ -26,8 +26,9 @@ from sb3_xdomain.learners import BASE_LEARNERS
 
 #: Exploration parameters of a revisited task: its transferred θ_t, or its previous α_t (PG-ELLA's habit).
 ROLLOUT_FROM = ("theta", "alpha")
-#: Where a task met for the first time starts exploring: its group's prior, or θ = 0 (standard PG, the paper).
-NEW_TASK_STARTS = ("prior", "zero")
+#: Where a task met for the first time starts exploring: its group's prior, the prior or its tasks' cautious gains
+#: (whichever served the group's tasks better), or θ = 0 (standard PG, the paper).
+NEW_TASK_STARTS = ("prior", "cautious", "zero")
 #: Where the first task of a group with no task yet starts: θ = 0 with Ψ_g fitted to its first α_t (the paper), or
 #: a known domain's prior mapped through an unsupervised state alignment (``docs/alignment.md``).
 NOVEL_DOMAIN_STARTS = ("paper", "aligned")

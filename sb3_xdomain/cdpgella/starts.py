@@ -1,5 +1,6 @@
-"""Where a task's round starts from: a new task's start (its group's prior, its descriptor, an aligned novel domain,
-or zeros), checked against the zero policy before its first round with ``start_check``; a learned task's weights.
+"""Where a task's round starts from: a new task's start (its group's prior, its tasks' cautious gains, its
+descriptor, an aligned novel domain, or zeros), checked against the zero policy before its first round with
+``start_check``; a learned task's weights.
 
 :class:`TaskStarts` is mixed into :class:`~sb3_xdomain.CrossDomainPGELLA`. A task of a known group starts from what
 its group knows (``new_task_start="prior"``, descriptors; ``docs/prior.md``), the first task of a new group from
@@ -16,6 +17,7 @@ policy's by more than ``m · |R0|``. Those rollouts are real interaction: their 
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -26,6 +28,8 @@ from sb3_xdomain.common.task_stream import Task
 
 #: Trajectories of each of the two policies the start check plays.
 START_CHECK_TRAJECTORIES = 10
+#: The cap on a start's score ``log(J(θ)/J(α_t))`` (a start that fails a task scores ``inf``), so means stay finite.
+MAX_START_SCORE = 50.0
 
 
 class TaskStarts:
@@ -42,6 +46,8 @@ class TaskStarts:
     num_timesteps: int
     _rng: np.random.Generator | None
     _novel_starts: dict[str, NovelDomainStart]
+    _task_info: dict[str, dict[str, Any]]
+    policy_shape: Callable[[Task], tuple[int, int]]
 
     def start_weights(self, task: Task) -> np.ndarray:
         """
@@ -59,7 +65,11 @@ class TaskStarts:
                     "(n_actions, n_features)."
                 )
             return given.copy()
-        if self.new_task_start == "prior":
+        if self.new_task_start in ("prior", "cautious"):
+            if self.new_task_start == "cautious" and not self._descriptor_start(task):
+                cautious = self.cautious_start(task.group, shape)
+                if cautious is not None:
+                    return cautious
             prior = self.knowledge.prior_theta(task.group, task.descriptor)
             if prior is not None and prior.shape == shape:
                 return prior
@@ -67,6 +77,76 @@ class TaskStarts:
         if novel is not None and novel.weights is not None and novel.weights.shape == shape:
             return novel.weights.copy()
         return np.zeros(shape)
+
+    def _descriptor_start(self, task: Task) -> bool:
+        """Whether the group's knowledge base gives this task a start from its descriptor (which then wins)."""
+        base = self.knowledge.base_for(task.group)
+        return task.descriptor is not None and getattr(base, "descriptor_mode", "off") != "off"
+
+    def _cautious_members(self, group: str, shape: tuple[int, int], exclude: str | None = None) -> list[str]:
+        return [name for name, member_group in self.knowledge.task_groups.items()
+                if member_group == group and name != exclude and "cautious_weights" in self._task_info.get(name, {})
+                and self.knowledge.task_shapes[name] == shape]
+
+    def group_starts(self, group: str, shape: tuple[int, int],
+                     exclude: str | None = None) -> tuple[np.ndarray, np.ndarray] | None:
+        """
+        The two starts ``new_task_start="cautious"`` chooses between, from the group's learned tasks that have a
+        cautious gain (but ``exclude``): the mean of their α_t (what the prior stands for) and the mean of their
+        cautious gains, each ``shape``; ``None`` if there is no such task.
+        """
+        members = self._cautious_members(group, shape, exclude)
+        if not members:
+            return None
+        gains = []
+        for name in members:
+            gain = np.asarray(self._task_info[name]["cautious_weights"], dtype=np.float64)
+            if gain.size != shape[0] * shape[1] or not np.all(np.isfinite(gain)):
+                raise ValueError(
+                    f"Task {name!r}'s record holds a cautious gain of {gain.size} values (finite: "
+                    f"{bool(np.all(np.isfinite(gain)))}) for a policy of {shape[0] * shape[1]}: the model's records "
+                    "are corrupt. Load an intact save file, or set new_task_start='prior'."
+                )
+            gains.append(gain.reshape(shape))
+        prior = np.mean([self.knowledge.alpha(name) for name in members], axis=0)
+        return prior, np.mean(gains, axis=0)
+
+    def cautious_start(self, group: str, shape: tuple[int, int]) -> np.ndarray | None:
+        """
+        ``new_task_start="cautious"``: the mean cautious gain of the group's tasks if, on the tasks' own scores
+        (:meth:`record_start_scores`), it would have served them better than the mean α_t; else ``None`` (the prior).
+        """
+        members = self._cautious_members(group, shape)
+        scores = [self._task_info[name]["start_scores"] for name in members if "start_scores" in self._task_info[name]]
+        if not scores:
+            return None
+        if np.mean([score["cautious"] for score in scores]) >= np.mean([score["prior"] for score in scores]):
+            return None
+        starts = self.group_starts(group, shape)
+        return None if starts is None else starts[1]
+
+    def record_start_scores(self, task: Task, cautious_alpha: np.ndarray | None,
+                            relative_cost: Callable[[np.ndarray], float] | None) -> None:
+        """
+        Keep a learned task's cautious gain and, with the learner's ``relative_cost``, how much more than its own α_t
+        each of the two starts its group's *other* tasks give (:meth:`group_starts`) would cost it: a prequential check
+        of which start serves a task the group did not know, capped at :data:`MAX_START_SCORE`.
+        """
+        record = self._task_info[task.name]
+        record.pop("cautious_weights", None)
+        record.pop("start_scores", None)
+        if cautious_alpha is None:
+            return
+        shape = self.policy_shape(task)
+        record["cautious_weights"] = [float(value) for value in np.reshape(cautious_alpha, -1)]
+        starts = None if relative_cost is None else self.group_starts(task.group, shape, exclude=task.name)
+        if starts is None:
+            return
+        assert relative_cost is not None
+        record["start_scores"] = {
+            key: float(min(relative_cost(start.reshape(-1)), MAX_START_SCORE))
+            for key, start in zip(("prior", "cautious"), starts, strict=True)
+        }
 
     def prepare_novel_group(self, task: Task) -> NovelDomainStart | None:
         """

@@ -53,6 +53,13 @@ class PolicyGradientResult:
         costs, in the units of ``||θ − α_t||²_Γ`` (which approximates it near α_t; the model-based learner's
         ``2 κ (J(θ) − J(α_t))``, :mod:`~sb3_xdomain.learners.model_based`), or ``None`` where the learner has no
         estimate beyond Γ_t. The knowledge base checks its encodings with it (``docs/prior.md``, "Γ_t is local")
+    :param cautious_alpha: ``(d_g,)`` a gain for the task with wider stability margins than α_t, for the starts of
+        the group's *new* tasks, whose dynamics differ (the model-based learner's "expensive-control" LQR gain), or
+        ``None`` where the learner has none (``new_task_start="cautious"``, ``docs/prior.md``)
+    :param relative_cost: the learner's own estimate of ``log(J(θ) / J(α_t))`` for parameters ``θ`` ``(d_g,)``: how
+        much more acting with θ costs on this task than α_t, scale-free (``inf`` where θ fails on the task), or
+        ``None`` where the learner has no estimate (with ``new_task_start="cautious"`` each task scores the two
+        starts its group's other tasks would have given it)
     """
 
     alpha: np.ndarray
@@ -61,6 +68,8 @@ class PolicyGradientResult:
     mean_return: float
     sigma: np.ndarray | None = None
     excess_loss: Callable[[np.ndarray], float] | None = field(default=None, repr=False, compare=False)
+    cautious_alpha: np.ndarray | None = None
+    relative_cost: Callable[[np.ndarray], float] | None = field(default=None, repr=False, compare=False)
 
 
 class BaseLearner(ABC):

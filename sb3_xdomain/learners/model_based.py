@@ -26,6 +26,7 @@ environment: the saturation is estimated from the fit) and rewards.
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 from typing import Any, ClassVar
 
@@ -52,6 +53,27 @@ def lqr_gain(model: TaskModel) -> np.ndarray | None:
     except (np.linalg.LinAlgError, ValueError):
         return None
     return gain if np.all(np.isfinite(gain)) else None
+
+
+def cautious_gain(model: TaskModel, theta: np.ndarray, action_cost_factor: float) -> np.ndarray | None:
+    """The LQR gain of ``(A, B)`` under the fitted cost with its action block ``H_uu`` raised ``action_cost_factor``
+    times, as a full ``(n_a, n_x)`` gain (the constant features' entries from ``theta``); ``None`` without one.
+
+    "Expensive control": as the action cost grows the LQR gain moves from the certainty-equivalent one, which is
+    optimal for this model and, as the return rewards, close to the edge of its stable set, towards the gentlest
+    gain that still stabilises the model (the unstable poles mirrored into the unit circle). A *new* task of the
+    group has other dynamics; on the double cart-pole the mean of the group's CE gains is too stiff for a lighter
+    task than any known one, and the mean of these gentler gains is not (``docs/prior.md``, "A cautious start").
+    """
+    n_s = model.a_matrix.shape[0]
+    hessian = model.cost_hessian.copy()
+    hessian[n_s:, n_s:] *= action_cost_factor
+    gain = lqr_gain(dataclasses.replace(model, cost_hessian=hessian))
+    if gain is None:
+        return None
+    full = np.array(theta, dtype=np.float64, copy=True)
+    full[:, model.states] = gain
+    return full
 
 
 HESSIAN_SCALES = ("model", "fisher")
@@ -91,6 +113,9 @@ class ModelBasedLearner(BaseLearner):
     :param cost_prior: the ridge of the cost fit toward the isotropic cost of
         :func:`~sb3_xdomain.learners.system_id.isotropic_cost` (in the fit's unit-RMS columns) instead of toward 0:
         the curvature in the directions the batch leaves open; 0: a plain ridge ``model_ridge``
+    :param cautious_cost_factor: the factor on the fitted cost's action block of the gain every step also returns
+        for the starts of the group's new tasks (:func:`cautious_gain`, ``PolicyGradientResult.cautious_alpha``;
+        256, chosen on held-apart seeds, ``docs/prior.md``)
     :param hessian_radius: 0 (default): Γ_t is the local ``∇²J(α)``; ``r > 0``: each of its eigenvalues raised to the
         model's curvature over ``r ||α||`` along its eigenvector (:func:`secant_hessian`). With 1 it kept helicopter
         and bicycle gains whole inside the lifelong learner but cost double cart-pole tasks their policy
@@ -119,9 +144,11 @@ class ModelBasedLearner(BaseLearner):
         cost_linear: bool = False,
         cost_prior: float = 1e-2,
         hessian_radius: float = 0.0,
+        cautious_cost_factor: float = 256.0,
         **base_settings: Any,
     ) -> None:
         super().__init__(**base_settings)
+        self.cautious_cost_factor = cautious_cost_factor
         self.hessian_radius = hessian_radius
         self.cost_prior = cost_prior
         self.cost_linear = cost_linear
@@ -150,6 +177,8 @@ class ModelBasedLearner(BaseLearner):
             raise ValueError(f"hessian_scale must be one of {HESSIAN_SCALES}, got {self.hessian_scale!r}")
         if not (np.isfinite(self.hessian_radius) and self.hessian_radius >= 0):
             raise ValueError(f"hessian_radius must be a finite number >= 0, got {self.hessian_radius!r}")
+        if not (np.isfinite(self.cautious_cost_factor) and self.cautious_cost_factor >= 1):
+            raise ValueError(f"cautious_cost_factor must be a finite number >= 1, got {self.cautious_cost_factor!r}")
 
     # ------------------------------------------------------------------------------------------------ the model
     def fit(self, trajectories: Trajectories) -> TaskModel:
@@ -290,6 +319,7 @@ class ModelBasedLearner(BaseLearner):
             return self._fallback(theta, sigma, trajectories, "the model's cost has no finite curvature at α")
         if self.hessian_radius > 0:
             hessian = secant_hessian(model, alpha, hessian, self.hessian_radius * float(np.linalg.norm(alpha)))
+        cautious = cautious_gain(model, alpha, self.cautious_cost_factor)
         scale = 1.0
         if self.hessian_scale == "fisher":
             fisher = self._fisher_twin().hessian(sigma, trajectories)
@@ -300,6 +330,8 @@ class ModelBasedLearner(BaseLearner):
             gradient=self._model_gradient(model, theta),
             mean_return=float(trajectories.returns.mean()),
             excess_loss=ModelExcessLoss(model, alpha, scale),
+            cautious_alpha=None if cautious is None else cautious.reshape(-1),
+            relative_cost=ModelRelativeCost(model, alpha),
         )
 
     def _fisher_twin(self) -> BaseLearner:
@@ -327,6 +359,27 @@ def secant_hessian(model: TaskModel, alpha: np.ndarray, hessian: np.ndarray, rad
         raised[i] = max(eigenvalues[i], min(curvature, top))
     result = (vectors * raised) @ vectors.T
     return 0.5 * (result + result.T)
+
+
+class ModelRelativeCost:
+    """``θ ↦ log(J(θ) / J(α))``, the model's cost of acting with ``θ`` relative to α's (``inf`` where ``J(θ)`` is not
+    finite or not positive). A plain object, so that a result can be copied and pickled.
+
+    :param model: the fitted model of the round
+    :param alpha: ``(n_a, n_x)`` α_t
+    """
+
+    def __init__(self, model: TaskModel, alpha: np.ndarray) -> None:
+        self.model, self.alpha = model, np.array(alpha, dtype=np.float64)
+        self.reference: float | None = None  # J(α), at the first call
+
+    def __call__(self, theta: np.ndarray) -> float:
+        if self.reference is None:
+            self.reference = ModelBasedLearner.model_cost(self.model, self.alpha)
+        cost = ModelBasedLearner.model_cost(self.model, np.asarray(theta, dtype=np.float64).reshape(self.alpha.shape))
+        if not (np.isfinite(cost) and cost > 0 and np.isfinite(self.reference) and self.reference > 0):
+            return float("inf")
+        return float(np.log(cost / self.reference))
 
 
 class ModelExcessLoss:
