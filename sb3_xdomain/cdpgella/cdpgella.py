@@ -119,9 +119,8 @@ class CrossDomainPGELLA(RoundRollback, TaskRecords, TaskStarts, RoundLogs, Model
         group's cautious gains where, scored by each learned task's own model on the starts the group's other tasks
         would have given it, they serve the group better than the mean α_t, and the prior otherwise (and whenever a
         descriptor gives the start; ``docs/prior.md``, "A cautious start"), or ``"zero"`` (θ = 0, standard PG and the
-        paper). A task of a new group
-        starts from θ = 0 either way. It also decides what an unlearned task of the stream acts with on the padded
-        view (``predict``, ``evaluate_policy``).
+        paper). A task of a new group starts from θ = 0 either way. It also decides what an unlearned task of the
+        stream acts with on the padded view (``predict``, ``evaluate_policy``).
     :param novel_domain_start: Where the first task of a group with no task yet starts: ``"paper"`` (the default:
         θ = 0, and Ψ_g fitted to its first α_t, the paper's §5) or ``"aligned"``: reward-free random-policy
         trajectories of it and of every known group are aligned (a linear map between their states,
