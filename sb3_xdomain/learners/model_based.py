@@ -324,14 +324,15 @@ class ModelBasedLearner(BaseLearner):
         if self.hessian_scale == "fisher":
             fisher = self._fisher_twin().hessian(sigma, trajectories)
             scale = float(np.trace(fisher) / max(np.abs(np.linalg.eigvalsh(hessian)).sum(), 1e-300))
+        excess_loss = ModelExcessLoss(model, alpha, scale)
         return PolicyGradientResult(
             alpha=alpha.reshape(-1),
             hessian=self.definite(scale * hessian),
             gradient=self._model_gradient(model, theta),
             mean_return=float(trajectories.returns.mean()),
-            excess_loss=ModelExcessLoss(model, alpha, scale),
+            excess_loss=excess_loss,
             cautious_alpha=None if cautious is None else cautious.reshape(-1),
-            relative_cost=ModelRelativeCost(model, alpha),
+            relative_cost=excess_loss.relative,
         )
 
     def _fisher_twin(self) -> BaseLearner:
@@ -361,27 +362,6 @@ def secant_hessian(model: TaskModel, alpha: np.ndarray, hessian: np.ndarray, rad
     return 0.5 * (result + result.T)
 
 
-class ModelRelativeCost:
-    """``θ ↦ log(J(θ) / J(α))``, the model's cost of acting with ``θ`` relative to α's (``inf`` where ``J(θ)`` is not
-    finite or not positive). A plain object, so that a result can be copied and pickled.
-
-    :param model: the fitted model of the round
-    :param alpha: ``(n_a, n_x)`` α_t
-    """
-
-    def __init__(self, model: TaskModel, alpha: np.ndarray) -> None:
-        self.model, self.alpha = model, np.array(alpha, dtype=np.float64)
-        self.reference: float | None = None  # J(α), at the first call
-
-    def __call__(self, theta: np.ndarray) -> float:
-        if self.reference is None:
-            self.reference = ModelBasedLearner.model_cost(self.model, self.alpha)
-        cost = ModelBasedLearner.model_cost(self.model, np.asarray(theta, dtype=np.float64).reshape(self.alpha.shape))
-        if not (np.isfinite(cost) and cost > 0 and np.isfinite(self.reference) and self.reference > 0):
-            return float("inf")
-        return float(np.log(cost / self.reference))
-
-
 class ModelExcessLoss:
     """``θ ↦ 2 κ (J(θ) − J(α))``: what the model says acting with ``θ`` instead of α costs, in the units of Γ_t.
 
@@ -399,9 +379,22 @@ class ModelExcessLoss:
         self.model, self.alpha, self.scale = model, np.array(alpha, dtype=np.float64), float(scale)
         self.reference: float | None = None  # J(α), at the first call: PG and PG-ELLA never call it
 
-    def __call__(self, theta: np.ndarray) -> float:
+    def _costs(self, theta: np.ndarray) -> tuple[float, float]:
+        """``(J(θ), J(α))``, J(α) computed once."""
         if self.reference is None:
             self.reference = ModelBasedLearner.model_cost(self.model, self.alpha)
         cost = ModelBasedLearner.model_cost(self.model, np.asarray(theta, dtype=np.float64).reshape(self.alpha.shape))
-        value = 2.0 * self.scale * (cost - self.reference)
+        return cost, self.reference
+
+    def __call__(self, theta: np.ndarray) -> float:
+        cost, reference = self._costs(theta)
+        value = 2.0 * self.scale * (cost - reference)
         return float(value) if np.isfinite(value) else float("inf")
+
+    def relative(self, theta: np.ndarray) -> float:
+        """``log(J(θ) / J(α))``, the same cost relative to α's, free of the task's cost scale (``inf`` where either is
+        not finite and positive): ``PolicyGradientResult.relative_cost``."""
+        cost, reference = self._costs(theta)
+        if not (np.isfinite(cost) and cost > 0 and np.isfinite(reference) and reference > 0):
+            return float("inf")
+        return float(np.log(cost / reference))
