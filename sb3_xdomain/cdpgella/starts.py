@@ -139,10 +139,11 @@ class TaskStarts:
             return
         shape = self.policy_shape(task)
         record["cautious_weights"] = [float(value) for value in np.reshape(cautious_alpha, -1)]
-        starts = None if relative_cost is None else self.group_starts(task.group, shape, exclude=task.name)
+        if relative_cost is None:
+            return
+        starts = self.group_starts(task.group, shape, exclude=task.name)
         if starts is None:
             return
-        assert relative_cost is not None
         record["start_scores"] = {
             key: float(min(relative_cost(start.reshape(-1)), MAX_START_SCORE))
             for key, start in zip(("prior", "cautious"), starts, strict=True)
