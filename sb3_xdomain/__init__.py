@@ -13,7 +13,7 @@ from sb3_xdomain.common.task_stream import MultiDomainTaskStream, TaskSpaceError
 
 register_suites()
 
-__version__ = "0.9.0"
+__version__ = "0.10.0"
 
 __all__ = [
     "PG",

@@ -4,12 +4,22 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import scipy.linalg
 
 from sb3_xdomain import CrossDomainPGELLA, MultiDomainTaskStream, make_suite_stream
 from sb3_xdomain.envs import make_paper_suite
 from sb3_xdomain.envs.transformed import random_coordinates
 from sb3_xdomain.experiments.acid import family_factory
-from sb3_xdomain.knowledge.alignment import align_domains, fit_linear_dynamics, map_policy, policy_map
+from sb3_xdomain.experiments.heldout import mean_action_return
+from sb3_xdomain.knowledge.alignment import (
+    StateAlignment,
+    align_domains,
+    fit_linear_dynamics,
+    map_cost,
+    map_policy,
+    policy_map,
+)
+from sb3_xdomain.learners.system_id import fit_model
 
 
 def simulate(A, B, steps, n, rng, observe=None, noise=0.0):
@@ -85,6 +95,45 @@ def test_mapped_policy_acts_as_the_source_policy_and_its_vector_form_agrees():
     np.testing.assert_allclose(policy_map(alignment, use_bias=True) @ theta.ravel(), mapped.ravel(), atol=1e-12)
 
 
+def lqr(A, B, H):
+    n = A.shape[0]
+    Q, S, R = H[:n, :n], H[:n, n:], H[n:, n:]
+    P = scipy.linalg.solve_discrete_are(A, B, Q, R, s=S)
+    return -np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A + S.T)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_mapped_cost_gives_the_mapped_lqr_gain(seed):
+    # Two views of one system (x = P y): the LQR of the target under the source's cost read through the map is the
+    # source's LQR gain read through it, K_t = K_s P (what the cost start relies on).
+    rng = np.random.default_rng(seed)
+    A, B = random_system(rng, 4, 1)
+    A = A * 1.05  # open-loop unstable, so the gain matters
+    root = rng.standard_normal((5, 5))
+    H = root @ root.T + 0.1 * np.eye(5)
+    P = np.linalg.inv(random_coordinates(4, seed=seed))
+    A_t, B_t = np.linalg.solve(P, A @ P), np.linalg.solve(P, B)
+    alignment = StateAlignment(projection=P, action_map=np.eye(1), error=0.0)
+    np.testing.assert_allclose(lqr(A_t, B_t, map_cost(H, alignment)), lqr(A, B, H) @ P, rtol=1e-6, atol=1e-8)
+    with pytest.raises(ValueError, match="map_cost"):
+        map_cost(H[:4, :4], alignment)
+
+
+def test_a_given_cost_is_used_and_no_reward_read():
+    rng = np.random.default_rng(0)
+    task = make_suite_stream(suite_seed=0, tasks_per_domain=1, domains=("SM",), horizon=20).tasks[0]
+    from sb3_xdomain.common.sampling import make_sampler
+
+    batch = make_sampler(task.env, 20, True, task.name).sample(np.zeros((1, 3)), 0.5, 20, rng)
+    read = fit_model(batch, 1.0, 1e-8, 1e-6, 1.0, cost_linear=False, cost_prior=1e-2)
+    batch.rewards[:] = np.nan  # a reward-free batch
+    given = fit_model(batch, 1.0, 1e-8, 1e-6, 1.0, cost=(2 * np.eye(3), np.zeros(3)))
+    np.testing.assert_array_equal(given.a_matrix, read.a_matrix)  # the same dynamics
+    np.testing.assert_array_equal(given.cost_hessian, 2 * np.eye(3))
+    with pytest.raises(ValueError, match="cost must be"):
+        fit_model(batch, 1.0, 1e-8, 1e-6, 1.0, cost=(np.eye(2), np.zeros(2)))
+
+
 # ---------------------------------------------------------------------------------------------------- the option
 def family_task(seed, domain="HC", name="HC-acid-new0"):
     """A new task of a domain seen through other coordinates, the first of a new group."""
@@ -113,6 +162,7 @@ def policies_with(model, start, task, n, rng):
 
 def test_aligned_start_changes_a_novel_groups_start_and_not_a_known_groups():
     aligned = learned_model("paper")  # the same knowledge for both starts; only the option differs
+    aligned.novel_domain_kwargs = {"transfer": "policy"}  # the mapped prior, compared with the oracle's below
     known = MultiDomainTaskStream(make_paper_suite(seed=0, tasks_per_domain=3, domains=("HC",))[2:], seed=0).tasks[0]
     for n in (0, 4):
         np.testing.assert_array_equal(policies_with(aligned, "paper", known, n, 3),
@@ -132,8 +182,9 @@ def test_aligned_start_changes_a_novel_groups_start_and_not_a_known_groups():
     assert not np.allclose(policies_with(aligned, "paper", novel, 4, 3), policies_with(aligned, "aligned", novel, 4, 3))
 
 
-def test_aligned_round_counts_its_steps_and_sets_the_groups_psi():
-    model = learned_model("aligned")
+@pytest.mark.parametrize("transfer", ["policy", "cost"])
+def test_aligned_round_counts_its_steps_and_sets_the_groups_psi(transfer):
+    model = learned_model("aligned", novel_domain_kwargs={"transfer": transfer})
     novel, _ = family_task(0)
     model.task_stream.add_task(novel.env, group=novel.group, name=novel.name)
     before = model.num_timesteps
@@ -142,11 +193,30 @@ def test_aligned_round_counts_its_steps_and_sets_the_groups_psi():
     start = model._novel_starts[task.group]
     assert start.source == "HC" and start.n_steps > 0
     assert model.num_timesteps == before + start.n_steps
-    np.testing.assert_allclose(start.psi @ model.knowledge.bases["shared"].L_ @ model.knowledge.bases["shared"]
-                               .prior_code("HC"), start.weights.ravel(), atol=1e-9)
+    mapped_prior = start.psi @ model.knowledge.bases["shared"].L_ @ model.knowledge.bases["shared"].prior_code("HC")
+    if transfer == "policy":  # the start is the source's prior, mapped as its basis is
+        np.testing.assert_allclose(mapped_prior, start.weights.ravel(), atol=1e-9)
+    else:  # the start is the LQR of the task's own model; Ψ_g is the source's, mapped
+        assert not np.allclose(mapped_prior, start.weights.ravel())
     np.testing.assert_array_equal(model.start_weights(task), start.weights)
     model.collect_round(task)
     assert task.group not in model._novel_starts  # the group has a task: its own prior takes over
+
+
+def test_cost_transfer_starts_the_novel_group_from_its_own_models_lqr():
+    # transfer="cost": the same source, its cost read through the alignment, solved on the new task's own reward-free
+    # model. On three helicopters seen in other coordinates it beats the zero start zero-shot (by 2 to 17 here).
+    model = learned_model("aligned")
+    for seed in range(3):
+        novel, _ = family_task(seed)
+        model.novel_domain_kwargs = {"transfer": "policy"}
+        policy_start = model.adapt(novel, 0, rng=5)
+        model.novel_domain_kwargs = {"transfer": "cost"}
+        cost_start = model.adapt(novel, 0, rng=5)
+        assert model._novel_starts == {}  # adapt keeps nothing
+        assert not np.allclose(cost_start, policy_start)
+        zero = mean_action_return(model, novel, np.zeros_like(cost_start), 9)
+        assert mean_action_return(model, novel, cost_start, 9) > zero + 1.0
 
 
 def test_max_error_zero_keeps_the_papers_start():
@@ -162,6 +232,7 @@ def test_max_error_zero_keeps_the_papers_start():
     ({"novel_domain_kwargs": {"max_error": 2.0}}, "max_error"),
     ({"novel_domain_kwargs": {"tie_factor": 0.5}}, "tie_factor"),
     ({"novel_domain_kwargs": {"action_noise": 0.0}}, "action_noise"),
+    ({"novel_domain_kwargs": {"transfer": "reward"}}, "transfer"),
 ])
 def test_novel_domain_settings_are_checked(kwargs, match):
     stream = make_suite_stream(suite_seed=0, tasks_per_domain=1, domains=("SM",))

@@ -118,19 +118,27 @@ class CrossDomainPGELLA(RoundRollback, TaskRecords, TaskStarts, RoundLogs, Model
         one: its model's LQR gain under a raised action cost, wider stability margins than α_t), the mean of the
         group's cautious gains where, scored by each learned task's own model on the starts the group's other tasks
         would have given it, they serve the group better than the mean α_t, and the prior otherwise (and whenever a
-        descriptor gives the start; ``docs/prior.md``, "A cautious start"), or ``"zero"`` (θ = 0, standard PG and the
+        descriptor gives the start; ``docs/prior.md``, "A cautious start"), ``"model"``: before its first round, the
+        LQR gain of the task's own linear model fitted to reward-free random-policy trajectories of it, under its
+        group's quadratic cost fitted to random-policy trajectories of up to three of the group's learned tasks (the
+        sizes of ``novel_domain_kwargs``; the steps count in ``num_timesteps``; the prior if there is no model or
+        gain; ``docs/prior.md``, "A start from the task's own model"), or ``"zero"`` (θ = 0, standard PG and the
         paper). A task of a new group starts from θ = 0 either way. It also decides what an unlearned task of the
         stream acts with on the padded view (``predict``, ``evaluate_policy``).
     :param novel_domain_start: Where the first task of a group with no task yet starts: ``"paper"`` (the default:
         θ = 0, and Ψ_g fitted to its first α_t, the paper's §5) or ``"aligned"``: reward-free random-policy
         trajectories of it and of every known group are aligned (a linear map between their states,
-        :mod:`sb3_xdomain.knowledge.alignment`), and the best-aligned group's prior, mapped into the new task's
-        spaces, is its start and, with its Ψ mapped the same way, the new group's first Ψ_g; no source if no
-        alignment is good enough (``docs/alignment.md``). The trajectories' steps count in ``num_timesteps``.
+        :mod:`sb3_xdomain.knowledge.alignment`), and the best-aligned group's Ψ, mapped into the new task's
+        spaces, is the new group's first Ψ_g. The first task starts from the LQR gain of its own reward-free
+        model under the source's cost read through the map (``transfer="cost"``, the default) or from the source's
+        prior mapped (``transfer="policy"``); no source if no alignment is good enough (``docs/alignment.md``). The
+        trajectories' steps count in ``num_timesteps``.
     :param novel_domain_kwargs: Settings of ``"aligned"`` over :data:`~sb3_xdomain.cdpgella.hyperparameters.
         DEFAULT_NOVEL_DOMAIN_KWARGS`: ``n_trajectories``, ``horizon`` and ``action_noise`` (a share of the action
         bound) of the random-policy trajectories per task, ``max_error`` (the largest alignment error that picks a
-        source), ``tie_factor`` (sources within it of the best error tie; the one with fewest states wins), ``ridge``.
+        source; ``None``: 1 with the cost, 0.01 with the policy), ``tie_factor`` (sources within it of the best error
+        tie; the one with fewest states wins), ``ridge``, ``transfer`` (``"cost"`` or ``"policy"``) and
+        ``cost_prior`` (the share of an even cost in the task's own units added to the source's, 0.1).
     :param start_check: ``None`` (the default) or a margin m ≥ 0: before a new task's first round from a non-zero
         start, the start's mean action and the zero action are played from the same 10 start states, and the task
         starts from zero instead if the start's return is below the zero policy's by more than m · |R0|
@@ -238,6 +246,7 @@ class CrossDomainPGELLA(RoundRollback, TaskRecords, TaskStarts, RoundLogs, Model
         self._last_round: dict[str, Any] = {}
         self._last_sample: RoundSample | None = None
         self._novel_starts: dict[str, NovelDomainStart] = {}  # aligned starts of groups with no task yet
+        self._model_starts: dict[str, np.ndarray | None] = {}  # new_task_start="model": new tasks' own-model starts
         # Per group, the running second moments of the states its rounds visited (ARS V2's statistics, with
         # base_learner_kwargs=dict(normalize_states=True)): what scale suits a domain is knowledge kept with it.
         self._state_moments: dict[str, dict[str, Any]] = {}
@@ -392,6 +401,7 @@ class CrossDomainPGELLA(RoundRollback, TaskRecords, TaskStarts, RoundLogs, Model
         sigma = float(self.sigma_schedule(progress))
         self.policy.current_sigma = sigma
         self.prepare_novel_group(task)
+        self.prepare_new_task(task)
         weights = self.exploration_weights(task)
         if not self.knowledge.has_task(task.name):
             weights, check_steps, refused = self._checked_start(task, weights)
@@ -422,6 +432,7 @@ class CrossDomainPGELLA(RoundRollback, TaskRecords, TaskStarts, RoundLogs, Model
         self.knowledge.observe(task.name, task.group, self.policy_shape(task), result, task.descriptor,
                                None if novel is None else novel.psi)
         self._novel_starts.pop(task.group, None)  # the group has a task now: its prior takes over
+        self._model_starts.pop(task.name, None)  # the task is learned: its own θ_t takes over
         if getattr(self.base_learner, "normalize_states", False):  # replaced, not changed: the rollback keeps it
             self._state_moments = {**self._state_moments,
                                    task.group: accumulate_squares(self._state_moments.get(task.group),

@@ -27,16 +27,28 @@ from sb3_xdomain.learners import BASE_LEARNERS
 #: Exploration parameters of a revisited task: its transferred θ_t, or its previous α_t (PG-ELLA's habit).
 ROLLOUT_FROM = ("theta", "alpha")
 #: Where a task met for the first time starts exploring: its group's prior, the prior or its tasks' cautious gains
-#: (whichever served the group's tasks better), or θ = 0 (standard PG, the paper).
-NEW_TASK_STARTS = ("prior", "cautious", "zero")
+#: (whichever served the group's tasks better), the LQR of its own reward-free model under its group's cost, or
+#: θ = 0 (standard PG, the paper).
+NEW_TASK_STARTS = ("prior", "cautious", "model", "zero")
 #: Where the first task of a group with no task yet starts: θ = 0 with Ψ_g fitted to its first α_t (the paper), or
 #: a known domain's prior mapped through an unsupervised state alignment (``docs/alignment.md``).
 NOVEL_DOMAIN_STARTS = ("paper", "aligned")
+#: What the aligned start carries from its source: the source's prior policy mapped through the alignment, or the
+#: source's cost mapped through it and solved (LQR) on the new task's own reward-free model (``docs/alignment.md``).
+NOVEL_DOMAIN_TRANSFERS = ("policy", "cost")
 #: The settings of ``novel_domain_start="aligned"`` (``novel_domain_kwargs`` overrides them): random-policy
 #: trajectories per task, their length and action noise (a share of the action bound), the largest alignment error
-#: that picks a source, the factor within which sources tie (the one with fewest states wins), the fit's ridge.
+#: that picks a source (``None``: :data:`MAX_ALIGNMENT_ERROR` of the transfer), the factor within which sources tie
+#: (the one with fewest states wins), the fit's ridge, what crosses (:data:`NOVEL_DOMAIN_TRANSFERS`) and, with the
+#: cost, the share of an even cost in the new task's own units (``cost_prior``). Chosen on held-apart suite seeds
+#: (``docs/alignment.md``).
 DEFAULT_NOVEL_DOMAIN_KWARGS: dict[str, Any] = {"n_trajectories": 50, "horizon": 5, "action_noise": 0.25,
-                                               "max_error": 0.01, "tie_factor": 2.0, "ridge": 1e-3}
+                                               "max_error": None, "tie_factor": 2.0, "ridge": 1e-3,
+                                               "transfer": "cost", "cost_prior": 0.1}
+#: The default ``max_error`` of each transfer. A mapped policy acts through the map's error, so only a close
+#: alignment may lend one; a mapped cost is solved on the task's own model, and the best-aligned source always lends
+#: it (1: every alignment qualifies).
+MAX_ALIGNMENT_ERROR: dict[str, float] = {"policy": 0.01, "cost": 1.0}
 #: What the algorithm gives every base learner unless ``base_learner_kwargs`` says otherwise: Γ_t as the Fisher
 #: information (w(τ) = 1: reward-free, so no domain outweighs another by its cost scale; docs/design.md §1) and a
 #: normalised gradient step (one η for every domain). Measured best on held-apart suite seeds (docs/base_learners.md).
@@ -271,13 +283,17 @@ def check_novel_domain_settings(model: Any) -> None:
         check_positive("novel_domain_kwargs['tie_factor']", kwargs["tie_factor"])
         if kwargs["tie_factor"] < 1:
             raise ValueError(f"novel_domain_kwargs['tie_factor'] must be >= 1, not {kwargs['tie_factor']!r}.")
-    if "max_error" in kwargs:
+    if kwargs.get("max_error") is not None:
         check_positive("novel_domain_kwargs['max_error']", kwargs["max_error"], allow_zero=True)
         if kwargs["max_error"] > 1:
             raise ValueError(f"novel_domain_kwargs['max_error'] must lie in [0, 1], not {kwargs['max_error']!r}.")
     for name in ("ridge", "action_noise"):
         if name in kwargs:
             check_positive(f"novel_domain_kwargs[{name!r}]", kwargs[name])
+    if "cost_prior" in kwargs:
+        check_positive("novel_domain_kwargs['cost_prior']", kwargs["cost_prior"], allow_zero=True)
+    if "transfer" in kwargs:
+        _check_choice("novel_domain_kwargs['transfer']", kwargs["transfer"], NOVEL_DOMAIN_TRANSFERS)
 
 
 def check_seed_and_verbose(seed: Any, verbose: Any) -> tuple[int | None, int]:

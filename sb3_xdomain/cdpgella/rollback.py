@@ -37,7 +37,8 @@ class RoundRollback:
     #: episode buffers (a round only appends to them), the last round and the per-group state moments (replaced, not
     #: changed).
     _ROUND_STATE = ("_pending_basis_groups", "_pending_reencode", "ep_info_buffer", "ep_success_buffer",
-                    "num_timesteps", "_n_updates", "_last_round", "_last_sample", "_novel_starts", "_state_moments")
+                    "num_timesteps", "_n_updates", "_last_round", "_last_sample", "_novel_starts", "_model_starts",
+                    "_state_moments")
 
     def _round_snapshot(self, task: Task, progress: float) -> dict[str, Any]:
         """
@@ -123,7 +124,9 @@ class RoundRollback:
             raise ValueError(f"n_trajectories must be 0 or an integer >= 2, not {n_trajectories!r}.")
         if n == 0 and self.knowledge.has_task(task.name):
             return self.knowledge.theta(task.name).copy()
-        if n == 0 and (self.novel_domain_start != "aligned" or task.group in self.knowledge.groups):
+        novel_group = self.novel_domain_start == "aligned" and task.group not in self.knowledge.groups
+        own_model = self.new_task_start == "model" and task.group in self.knowledge.groups
+        if n == 0 and not (novel_group or own_model):
             return self.start_weights(task)
         self._warn_odd_pairs(n, "in the what-if round")
         # The rollback of learn's rounds (it copies what the round changes, not every task's record and the whole
@@ -133,9 +136,10 @@ class RoundRollback:
         try:
             self._quiet_rounds = True
             self._rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng or 0)
-            if n == 0:  # a task of a new group: its aligned start (the alignment's trajectories, no round)
+            if n == 0:  # a start that samples reward-free trajectories first (an aligned or own-model start)
                 self.policy.current_sigma = float(self.sigma_schedule(self._current_progress_remaining))
                 self.prepare_novel_group(task)
+                self.prepare_new_task(task)
                 return self.start_weights(task)
             self.n_trajectories = int(n)
             self.collect_round(task)

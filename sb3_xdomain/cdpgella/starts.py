@@ -1,6 +1,6 @@
 """Where a task's round starts from: a new task's start (its group's prior, its tasks' cautious gains, its
-descriptor, an aligned novel domain, or zeros), checked against the zero policy before its first round with
-``start_check``; a learned task's weights.
+descriptor, its own reward-free model under its group's cost, an aligned novel domain, or zeros), checked against
+the zero policy before its first round with ``start_check``; a learned task's weights.
 
 :class:`TaskStarts` is mixed into :class:`~sb3_xdomain.CrossDomainPGELLA`. A task of a known group starts from what
 its group knows (``new_task_start="prior"``, descriptors; ``docs/prior.md``), the first task of a new group from
@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from sb3_xdomain.cdpgella.callbacks import task_zero_return
-from sb3_xdomain.cdpgella.novel_domains import NovelDomainStart, align_novel_task
+from sb3_xdomain.cdpgella.novel_domains import NovelDomainStart, align_novel_task, own_model_start
 from sb3_xdomain.common.task_stream import Task
 
 #: Trajectories of each of the two policies the start check plays.
@@ -46,15 +46,18 @@ class TaskStarts:
     num_timesteps: int
     _rng: np.random.Generator | None
     _novel_starts: dict[str, NovelDomainStart]
+    _model_starts: dict[str, np.ndarray | None]
     _task_info: dict[str, dict[str, Any]]
     policy_shape: Callable[[Task], tuple[int, int]]
 
     def start_weights(self, task: Task) -> np.ndarray:
         """
         The weights a task not learned yet starts from: its ``initial_weights`` if given; else, with
-        ``new_task_start="prior"`` and once its group has a task, the group's prior (the mean θ_t of the group's
-        tasks, through the basis; with a knowledge base's ``descriptor_mode``, the zero-shot policy of the task's
-        descriptor, ``docs/prior.md``); else zeros (the default initial policy of standard PG).
+        ``new_task_start="model"``, its own-model start (:meth:`prepare_new_task`) if it has one; else, with
+        ``new_task_start`` ``"prior"``, ``"cautious"`` or ``"model"`` and once its group has a task, the cautious
+        start where it applies or the group's prior (the mean θ_t of the group's tasks, through the basis; with a
+        knowledge base's ``descriptor_mode``, the zero-shot policy of the task's descriptor, ``docs/prior.md``);
+        else a novel group's aligned start, or zeros (the default initial policy of standard PG).
         """
         shape = self.policy_shape(task)
         given = self.initial_weights.get(task.name)
@@ -65,7 +68,10 @@ class TaskStarts:
                     "(n_actions, n_features)."
                 )
             return given.copy()
-        if self.new_task_start in ("prior", "cautious"):
+        if self.new_task_start in ("prior", "cautious", "model"):
+            own = self._model_starts.get(task.name) if self.new_task_start == "model" else None
+            if own is not None and own.shape == shape:
+                return own.copy()
             if self.new_task_start == "cautious" and not self._descriptor_start(task):
                 cautious = self.cautious_start(task.group, shape)
                 if cautious is not None:
@@ -165,6 +171,27 @@ class TaskStarts:
         self.num_timesteps += novel.n_steps
         return novel
 
+    def prepare_new_task(self, task: Task) -> bool:
+        """
+        With ``new_task_start="model"``, for a new task of a known group: its start from its own reward-free model
+        under its group's cost (:func:`~sb3_xdomain.cdpgella.novel_domains.own_model_start`; random-policy
+        trajectories drawn from a generator jumped ahead of the model's, so the round's own samples stay what they
+        would be), kept for :meth:`start_weights` until the task's first round. The steps count in
+        ``num_timesteps``. :meth:`sample_round` calls it; whether it computed a start.
+        """
+        if (self.new_task_start != "model" or task.group not in self.knowledge.groups
+                or self.knowledge.has_task(task.name) or task.name in self._model_starts
+                or task.name in self.initial_weights):
+            return False
+        assert self._rng is not None
+        prior = self.knowledge.prior_theta(task.group, task.descriptor)
+        shape = self.policy_shape(task)
+        weights = prior if prior is not None and prior.shape == shape else np.zeros(shape)
+        start, n_steps = own_model_start(self, task, np.random.Generator(self._rng.bit_generator.jumped()), weights)
+        self._model_starts[task.name] = start
+        self.num_timesteps += n_steps
+        return True
+
     def exploration_weights(self, task: Task) -> np.ndarray:
         """
         The weights the round's trajectories are sampled with: :meth:`start_weights` for a new task, then the
@@ -199,4 +226,4 @@ class TaskStarts:
 
     def _excluded_save_params(self) -> list[str]:
         # An aligned start lives from a new group's alignment to its first round; a loaded model aligns again.
-        return [*super()._excluded_save_params(), "_novel_starts"]
+        return [*super()._excluded_save_params(), "_novel_starts", "_model_starts"]

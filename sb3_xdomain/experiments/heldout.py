@@ -142,8 +142,8 @@ def _lifelong_models(seed: int, hyperparams: dict[str, dict[str, Any]], protocol
     for method, start, descriptors in LIFELONG_METHODS:
         algorithm = method.removesuffix("-descriptor")
         config = {section: dict(values) for section, values in hyperparams.items()}
-        if not (start == "prior" and config[algorithm].get("new_task_start") == "cautious"):
-            config[algorithm]["new_task_start"] = start  # a configured cautious start stands in for the prior
+        if not (start == "prior" and config[algorithm].get("new_task_start") in ("cautious", "model")):
+            config[algorithm]["new_task_start"] = start  # a configured cautious or model start stands in for the prior
         config[algorithm]["descriptor_mode"] = descriptor_mode if descriptors else "off"
         stream = _suite(seed, protocol, tasks_per_domain)
         models[method] = make_model(algorithm, stream, config, protocol, seed)

@@ -18,8 +18,10 @@ round of n trajectories, ``model.adapt``; the same seed for every method; mean a
 
 - ``CrossDomainPGELLA``: the aligned start (``docs/alignment.md``): reward-free random-policy trajectories of the new
   task and of every learned task of each known domain (``novel_domain_kwargs``: 50 of 5 steps per task by default,
-  counted in the model's timesteps, not in n) choose a source and map its prior; n = 0 is that start. The model
-  learned the known domains with the paper's start, so both of its starts meet the same knowledge;
+  counted in the model's timesteps, not in n) choose a source; its cost, read through the map, is solved on the
+  new task's own reward-free model (``transfer="cost"``, or its prior is mapped, ``transfer="policy"``); n = 0 is
+  that start. The model learned the known domains with the paper's start, so both of its starts meet the same
+  knowledge;
 - ``CrossDomainPGELLA-paper``: the same learned model with the paper's start (θ = 0, Ψ_g fitted to the first α_t);
 - ``PG``: one base-learner step from θ = 0 on the same n trajectories;
 - ``Oracle`` (acid families): the original domain's prior mapped through the true change of coordinates

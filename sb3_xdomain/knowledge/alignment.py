@@ -209,3 +209,19 @@ def map_policy(weights: np.ndarray, alignment: StateAlignment, use_bias: bool) -
 def policy_map(alignment: StateAlignment, use_bias: bool) -> np.ndarray:
     """``T = Q⁺ ⊗ Eᵀ`` ``(d_t, d_s)``: :func:`map_policy` on row-major vectors, ``vec_R(Q⁺ Θ E) = T vec_R(Θ)``."""
     return np.kron(np.linalg.pinv(alignment.action_map), feature_map(alignment, use_bias).T)
+
+
+def map_cost(cost_hessian: np.ndarray, alignment: StateAlignment) -> np.ndarray:
+    """A source's quadratic cost ``[x; u]ᵀ H_s [x; u]`` read in the target: ``H_t = Dᵀ H_s D``, ``D = diag(P, Q)``
+    (a target state ``y`` is the source state ``P y``, a target action ``a`` the source action ``Q a``). Directions
+    of ``y`` with ``P = 0`` cost nothing: the caller floors ``H_t`` before an LQR."""
+    projection, action_map = alignment.projection, alignment.action_map
+    n_s, n_t = projection.shape
+    m_s, m_t = action_map.shape
+    if cost_hessian.shape != (n_s + m_s, n_s + m_s):
+        raise ValueError(f"map_cost: a cost of shape {cost_hessian.shape} for a source of {n_s} states and {m_s} "
+                         "actions")
+    lift = np.zeros((n_s + m_s, n_t + m_t))
+    lift[:n_s, :n_t] = projection
+    lift[n_s:, n_t:] = action_map
+    return lift.T @ cost_hessian @ lift

@@ -156,7 +156,18 @@ def fit_cost(
     hessian = 0.5 * (hessian + hessian.T)  # the off-diagonal products appear once in the design, z_i z_j for i < j
     hessian = hessian / np.outer(scale, scale)
     linear = coef[1:1 + d] / scale
-    eigenvalues, vectors = np.linalg.eigh(hessian)
+    return floored_cost(hessian, n_a, floor), linear
+
+
+def floored_cost(hessian: np.ndarray, n_a: int, floor: float) -> np.ndarray:
+    """A symmetric cost ``H`` of ``z = [x; a]`` (``n_a`` actions last) with its eigenvalues raised to ``floor ·
+    λ_max(H)`` and so its action block's smallest one (:func:`fit_cost`): a cost bounded below, in which no action is
+    free, as the LQR needs.
+
+    :raises ModelFitError: ``H`` has no positive curvature.
+    """
+    d = hessian.shape[0]
+    eigenvalues, vectors = np.linalg.eigh(0.5 * (hessian + hessian.T))
     top = max(float(eigenvalues[-1]), 0.0)
     if not top > 0:
         raise ModelFitError("the fitted cost has no positive curvature: the rewards do not penalise the states")
@@ -165,7 +176,7 @@ def fit_cost(
     lowest = float(np.linalg.eigvalsh(action_block)[0])
     if lowest < floor * top:
         hessian[d - n_a:, d - n_a:] += (floor * top - lowest) * np.eye(n_a)
-    return 0.5 * (hessian + hessian.T), linear
+    return 0.5 * (hessian + hessian.T)
 
 
 def locality_weights(x: np.ndarray, starts: np.ndarray, locality: float | None) -> np.ndarray:
@@ -246,11 +257,13 @@ def estimate_action_bound(x: np.ndarray, u: np.ndarray, x_next: np.ndarray, weig
 
 def fit_model(
     trajectories: Trajectories, gamma: float, ridge: float, cost_floor: float, locality: float | None = None,
-    cost_linear: bool = True, cost_prior: float = 0.0,
+    cost_linear: bool = True, cost_prior: float = 0.0, cost: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> TaskModel:
     """The linear dynamics, the quadratic cost and the start-state moments of a batch (module docstring).
 
-    :raises ValueError: too few transitions
+    :param cost: a known cost ``(H, l)`` over ``z = [x; ā]`` (the batch's state features, then its actions) to use
+        instead of the one the rewards say: the rewards are then not read (a reward-free batch, a cost from elsewhere)
+    :raises ValueError: too few transitions, or a ``cost`` of the wrong shape
     :raises ModelFitError: a design that does not identify the model
     """
     obs, act, valid = trajectories.observations, trajectories.actions, trajectories.valid
@@ -276,10 +289,17 @@ def fit_model(
     coef = _ridge_lstsq(design, x_next, ridge, 1e12, weights)  # (n_s + n_a + 1, n_s)
     residual = np.sqrt(weights)[:, None] * (x_next - design @ coef)
     spread = np.linalg.norm(np.sqrt(weights)[:, None] * (x_next - np.average(x_next, axis=0, weights=weights)))
-    z = np.hstack([obs[valid][:, states], np.clip(act[valid], -bound, bound)])
-    cost_hessian, cost_linear = fit_cost(z, -trajectories.rewards[valid], n_a,
-                                         locality_weights(z[:, :n_s], starts, locality), ridge, cost_floor,
-                                         cost_linear, cost_prior)
+    if cost is not None:
+        cost_hessian, cost_linear = (np.asarray(part, dtype=np.float64) for part in cost)
+        if cost_hessian.shape != (n_s + n_a, n_s + n_a) or cost_linear.shape != (n_s + n_a,):
+            raise ValueError(f"the cost must be an ({n_s + n_a}, {n_s + n_a}) matrix and an ({n_s + n_a},) vector "
+                             f"over the {n_s} states and {n_a} actions, got {cost_hessian.shape} and "
+                             f"{cost_linear.shape}")
+    else:
+        z = np.hstack([obs[valid][:, states], np.clip(act[valid], -bound, bound)])
+        cost_hessian, cost_linear = fit_cost(z, -trajectories.rewards[valid], n_a,
+                                             locality_weights(z[:, :n_s], starts, locality), ridge, cost_floor,
+                                             cost_linear, cost_prior)
     return TaskModel(
         a_matrix=coef[:n_s].T, b_matrix=coef[n_s:n_s + n_a].T, offset=coef[-1], cost_hessian=cost_hessian,
         cost_linear=cost_linear, states=states, constants=np.where(constant, obs[valid][0], 0.0),
