@@ -72,3 +72,16 @@ def test_other_starts_draw_no_reward_free_trajectories(start):
     assert not model.prepare_new_task(task)
     assert model._model_starts == {}
 
+
+
+def test_adapt_refuses_another_task_under_a_learned_name():
+    model = learned("model")
+    spec = make_paper_suite(seed=7, tasks_per_domain=2, domains=("CP",))[1]  # named CP-1, as a learned task
+    impostor = MultiDomainTaskStream([spec], seed=7).tasks[0]
+    assert model.knowledge.has_task(impostor.name)
+    before = model.knowledge.theta(impostor.name).copy()
+    with pytest.raises(ValueError, match="not the task of that name"):
+        model.adapt(impostor, 0)
+    np.testing.assert_array_equal(model.knowledge.theta(impostor.name), before)
+    own = next(task for task in model.task_stream.tasks if task.name == impostor.name)
+    np.testing.assert_array_equal(model.adapt(own, 0), before)

@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from sb3_xdomain.cdpgella.task_records import check_same_task
 from sb3_xdomain.common.task_stream import Task
 
 
@@ -118,10 +119,13 @@ class RoundRollback:
             group with ``novel_domain_start="aligned"``, its aligned start, from the alignment's trajectories).
         :param rng: Generator or seed of the round's start states and noise (default: a fresh one seeded 0).
         :return: Θ_t after the round.
+        :raises ValueError: For a task named like a learned one whose environment differs (it would get that task's
+            policy).
         """
         n = self.n_trajectories if n_trajectories is None else n_trajectories
         if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 0 or n == 1:
             raise ValueError(f"n_trajectories must be 0 or an integer >= 2, not {n_trajectories!r}.")
+        check_same_task(self._task_info, task)  # a task is known by its name: another system must not get its θ_t
         if n == 0 and self.knowledge.has_task(task.name):
             return self.knowledge.theta(task.name).copy()
         novel_group = self.novel_domain_start == "aligned" and task.group not in self.knowledge.groups
