@@ -3,10 +3,12 @@ group's cost (``docs/prior.md``, "A start from the task's own model")."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
-from sb3_xdomain import CrossDomainPGELLA, MultiDomainTaskStream, make_suite_stream
+from sb3_xdomain import CrossDomainPGELLA, MultiDomainTaskStream, StopTrainingWhenAllTasksSeen, make_suite_stream
 from sb3_xdomain.envs import make_paper_suite
 from sb3_xdomain.experiments.heldout import mean_action_return
 
@@ -85,3 +87,19 @@ def test_adapt_refuses_another_task_under_a_learned_name():
     np.testing.assert_array_equal(model.knowledge.theta(impostor.name), before)
     own = next(task for task in model.task_stream.tasks if task.name == impostor.name)
     np.testing.assert_array_equal(model.adapt(own, 0), before)
+
+
+def test_a_double_cart_pole_the_prior_drops_starts_from_its_own_model_holding_the_poles():
+    # The case of notebook 2's last cell: the prior of three learned double cart-poles is too stiff for this one.
+    stream = make_suite_stream(suite_seed=0, tasks_per_domain=3, domains=("DCP",), order_seed=0, horizon=50)
+    model = CrossDomainPGELLA("LinearGaussianPolicy", stream, seed=0, new_task_start="model")
+    model.learn(100 * model.n_trajectories * 50, callback=StopTrainingWhenAllTasksSeen(min_rounds=2))
+    spec = make_paper_suite(seed=2, tasks_per_domain=3, domains=("DCP",))[2]
+    task = MultiDomainTaskStream([dataclasses.replace(spec, name="DCP-new")], seed=2).tasks[0]
+    own = model.adapt(task, 0, rng=0)
+    model.new_task_start = "prior"
+    prior = model.adapt(task, 0, rng=0)
+    zero, prior_return, own_return = (mean_action_return(model, task, weights, 0)
+                                      for weights in (np.zeros_like(own), prior, own))
+    assert own_return > zero + 0.5 * abs(zero)  # the zero policy drops the poles (about -1200)
+    assert own_return > prior_return + 0.5 * abs(zero)
