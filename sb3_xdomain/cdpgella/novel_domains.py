@@ -13,6 +13,7 @@ the source's prior policy mapped the same way.
 
 from __future__ import annotations
 
+import inspect
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -33,7 +34,7 @@ from sb3_xdomain.knowledge.alignment import (
     policy_map,
     transitions,
 )
-from sb3_xdomain.learners.model_based import lqr_gain
+from sb3_xdomain.learners.model_based import ModelBasedLearner, lqr_gain
 from sb3_xdomain.learners.system_id import (
     ModelFitError,
     TaskModel,
@@ -44,8 +45,11 @@ from sb3_xdomain.learners.system_id import (
 )
 
 #: The fits of ``transfer="cost"`` (:func:`source_cost`, :func:`cost_start`): the model-based learner's defaults
-#: (``model_ridge``, ``cost_floor``, ``cost_prior``, ``locality``).
-COST_RIDGE, COST_FLOOR, COST_PRIOR, COST_LOCALITY = 1e-8, 1e-6, 1e-2, 1.0
+#: (``model_ridge``, ``cost_floor``, ``cost_prior``, ``locality``), read from its signature so the two cannot drift.
+_LEARNER_DEFAULTS = {name: parameter.default for name, parameter in
+                     inspect.signature(ModelBasedLearner.__init__).parameters.items()}
+COST_RIDGE, COST_FLOOR, COST_PRIOR, COST_LOCALITY = (float(_LEARNER_DEFAULTS[name]) for name in
+                                                     ("model_ridge", "cost_floor", "cost_prior", "locality"))
 
 
 @dataclass
